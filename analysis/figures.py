@@ -1,0 +1,100 @@
+"""Regenerate a grid's figures and tables from the results database.
+
+For every metric key: a curve per setting (the config keys that vary in the
+grid, seeds pooled), mean ± one standard deviation over seeds. For the jobs'
+summary metrics: a table of mean ± std and the number of seeds, as Markdown and CSV.
+
+Examples:
+  python -m analysis.figures --grid quickstart --out figures/quickstart
+  python -m analysis.figures --db postgresql://host/db --grid windy_pendulum --keys test_mse
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from jobs import results  # noqa: E402
+from jobs.cli import run  # noqa: E402
+
+from .frames import curves, label, setting_columns, summary_table  # noqa: E402
+
+
+def plot_curves(metrics, key: str, by: list[str], ax, logy: bool = False) -> None:
+    """Mean ± std over seeds of ``key`` against step, one line per setting."""
+    c = curves(metrics, key, by)
+    groups = c.groupby(by, dropna=False) if by else [((), c)]
+    for values, df in groups:
+        values = values if isinstance(values, tuple) else (values,)
+        name = label(dict(zip(by, values)), by)
+        ax.plot(df.step, df["mean"], label=name)
+        if df.n.max() > 1:
+            ax.fill_between(df.step, df["mean"] - df["std"].fillna(0), df["mean"] + df["std"].fillna(0), alpha=0.2)
+    ax.set_xlabel("step")
+    ax.set_ylabel(key)
+    if logy and (c["mean"] > 0).all():
+        ax.set_yscale("log")
+    if len(ax.get_lines()) > 1:
+        ax.legend(fontsize="small")
+
+
+def regenerate(grid: str, out: Path, db: str | None = None, keys: list[str] | None = None) -> list[Path]:
+    """Write every figure and table of ``grid`` into ``out``; returns the paths written."""
+    jobs = results.jobs(db, grid)
+    if jobs.empty:
+        raise SystemExit(f"analysis.figures: error: no jobs of grid {grid!r} in the database")
+    metrics = results.metrics(db, grid, keys)
+    by = setting_columns(jobs)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for key in sorted(metrics.key.unique()):
+        fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+        values = metrics.value[metrics.key == key]
+        plot_curves(metrics, key, by, ax, logy=bool((values > 0).all() and values.max() / max(values.min(), 1e-300) > 100))
+        ax.set_title(f"{grid}: {key}")
+        path = out / f"{key}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+    table = summary_table(jobs, by, keys)
+    if not table.empty:
+        (out / "summary.csv").write_text(table.to_csv(index=False))
+        (out / "summary.md").write_text(_markdown(table) + "\n")
+        written += [out / "summary.csv", out / "summary.md"]
+    status = jobs.status.value_counts().to_dict()
+    (out / "jobs.csv").write_text(jobs.drop(columns=["summary", "error"]).to_csv(index=False))
+    written.append(out / "jobs.csv")
+    print(f"grid {grid}: {len(jobs)} jobs ({', '.join(f'{n} {s}' for s, n in status.items())}); "
+          f"{len(written)} files in {out}/")
+    return written
+
+
+def _markdown(df) -> str:
+    cols = list(df.columns)
+    rows = [[str(v) for v in r] for r in df.itertuples(index=False)]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(prog="python -m analysis.figures", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--db", metavar="URL", help="database URL (default: $JOBS_DB, else sqlite:///results.db)")
+    ap.add_argument("--grid", required=True, action="append", help="grid name (repeatable)")
+    ap.add_argument("--out", default="figures", help="output directory (default: figures/GRID)")
+    ap.add_argument("--keys", nargs="*", help="only these metric keys")
+    args = ap.parse_args()
+    for grid in args.grid:
+        out = Path(args.out) if len(args.grid) == 1 else Path(args.out) / grid
+        regenerate(grid, out, args.db, args.keys)
+    return 0
+
+
+if __name__ == "__main__":
+    run("analysis.figures", main)

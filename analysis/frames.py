@@ -1,0 +1,63 @@
+"""Shape the database's long-form metrics for tables and figures."""
+from __future__ import annotations
+
+import pandas as pd
+
+# Columns of jobs.results frames that are bookkeeping, not experiment settings.
+META = {"job_id", "grid", "experiment", "status", "attempt", "device", "key", "step", "value", "wall", "worker",
+        "created", "started", "finished", "error", "summary"}
+
+
+def setting_columns(df: pd.DataFrame, exclude=("seed",)) -> list[str]:
+    """Config columns that vary within ``df`` (the axes a figure should separate), seed excluded."""
+    cols = []
+    for c in df.columns:
+        if c in META or c in exclude or c.startswith("summary."):
+            continue
+        values = df[c].map(lambda v: repr(v) if isinstance(v, (list, dict)) else v)
+        if values.nunique(dropna=False) > 1:
+            cols.append(c)
+    return cols
+
+
+def label(row: pd.Series | dict, cols: list[str]) -> str:
+    return ", ".join(f"{c}={row[c]}" for c in cols) if cols else "all"
+
+
+def curves(metrics: pd.DataFrame, key: str, by: list[str]) -> pd.DataFrame:
+    """Mean, std and count over seeds of metric ``key`` per setting and step."""
+    df = metrics[metrics.key == key]
+    if df.empty:
+        return pd.DataFrame(columns=[*by, "step", "mean", "std", "n"])
+    g = df.groupby([*by, "step"], dropna=False).value
+    out = g.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+    return out
+
+
+def summary_table(jobs: pd.DataFrame, by: list[str], keys: list[str] | None = None) -> pd.DataFrame:
+    """Mean ± std (and n) of each finished job's summary metrics, per setting."""
+    done = jobs[jobs.status == "done"]
+    cols = [c for c in done.columns if c.startswith("summary.")]
+    numeric = [c for c in cols if pd.api.types.is_numeric_dtype(done[c]) and done[c].notna().any()]
+    if keys is not None:
+        numeric = [c for c in numeric if c.removeprefix("summary.") in keys]
+    if not numeric or done.empty:
+        return pd.DataFrame()
+    if not by:
+        done = done.assign(setting="all")
+        by = ["setting"]
+    g = done.groupby(by, dropna=False)[numeric]
+    mean, std, n = g.mean(), g.std(), g.count()
+    table = pd.DataFrame(index=mean.index)
+    for c in numeric:
+        name = c.removeprefix("summary.")
+        name = c if name in by or name == "n" else name
+        table[name] = [_pm(m, s) for m, s in zip(mean[c], std[c])]
+    table["n"] = n[numeric[0]].values
+    return table.reset_index()
+
+
+def _pm(mean: float, std: float) -> str:
+    if pd.isna(std):
+        return f"{mean:.4g}"
+    return f"{mean:.4g} ± {std:.2g}"

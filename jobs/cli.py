@@ -1,0 +1,36 @@
+"""Shared pieces of the command-line tools: the --db option and error handling."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable
+
+import sqlalchemy as sa
+
+from .db import DatabaseError
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=f"python -m {prog}", description=description,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--db", metavar="URL",
+                    help="database URL (default: $JOBS_DB, else sqlite:///results.db); a bare path means SQLite")
+    return ap
+
+
+def run(prog: str, main: Callable[[], int]) -> None:
+    """Run ``main`` and exit with its status; known errors become one line on stderr."""
+    try:
+        code = main()
+    except DatabaseError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        code = 1
+    except sa.exc.SQLAlchemyError as e:
+        orig = getattr(e, "orig", None) or e
+        print(f"{prog}: database error: {str(orig).strip().splitlines()[0]}", file=sys.stderr)
+        code = 1
+    except KeyboardInterrupt:
+        code = 130
+    except BrokenPipeError:
+        code = 0
+    sys.exit(code)

@@ -1,0 +1,242 @@
+"""The results database: URL resolution, engine set-up and the three tables.
+
+SQLite (the default, ``sqlite:///results.db``) runs in WAL mode with a busy
+timeout, and every write transaction starts with ``BEGIN IMMEDIATE`` so that
+concurrent writers queue on the lock instead of failing with "database is
+locked" half-way through. PostgreSQL is used as is; lease times come from the
+server clock on both.
+"""
+from __future__ import annotations
+
+import os
+import random
+import sqlite3
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import sqlalchemy as sa
+from sqlalchemy import event
+from sqlalchemy.engine import Connection, Engine
+
+DEFAULT_URL = "sqlite:///results.db"
+STATUSES = ("queued", "running", "done", "failed", "cancelled")
+
+metadata = sa.MetaData()
+
+jobs = sa.Table(
+    "jobs",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("grid", sa.String(200), nullable=False, index=True),
+    sa.Column("experiment", sa.String(200), nullable=False),
+    sa.Column("config", sa.JSON, nullable=False),
+    sa.Column("config_hash", sa.String(64), nullable=False, unique=True),
+    sa.Column("status", sa.String(16), nullable=False, default="queued"),
+    sa.Column("priority", sa.Integer, nullable=False, default=0),
+    sa.Column("attempt", sa.Integer, nullable=False, default=0),
+    sa.Column("max_attempts", sa.Integer, nullable=False, default=3),
+    sa.Column("worker", sa.String(200)),
+    sa.Column("device", sa.String(64)),
+    sa.Column("lease_until", sa.Float),  # epoch seconds, database clock
+    sa.Column("created", sa.Float),
+    sa.Column("started", sa.Float),
+    sa.Column("finished", sa.Float),
+    sa.Column("heartbeat", sa.Float),
+    sa.Column("step", sa.Integer),  # progress: last logged step
+    sa.Column("total_steps", sa.Integer),
+    sa.Column("error", sa.Text),  # traceback of the last failure
+    sa.Column("summary", sa.JSON),
+    sa.Column("needs", sa.JSON),  # {param: {"grid":..., "job": id, "artefact": name}} resolved at submit
+    sa.Index("ix_jobs_claim", "status", "priority", "id"),
+)
+
+metrics = sa.Table(
+    "metrics",
+    metadata,
+    sa.Column("job_id", sa.Integer, sa.ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True),
+    sa.Column("key", sa.String(200), primary_key=True),
+    sa.Column("step", sa.Integer, primary_key=True),
+    sa.Column("value", sa.Float),
+    sa.Column("wall", sa.Float),
+)
+
+workers = sa.Table(
+    "workers",
+    metadata,
+    sa.Column("id", sa.String(200), primary_key=True),
+    sa.Column("host", sa.String(200)),
+    sa.Column("pid", sa.Integer),
+    sa.Column("device", sa.String(64)),
+    sa.Column("started", sa.Float),
+    sa.Column("last_seen", sa.Float),
+)
+
+job_deps = sa.Table(
+    "job_deps",
+    metadata,
+    sa.Column("job_id", sa.Integer, sa.ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True),
+    sa.Column("name", sa.String(200), primary_key=True),
+    sa.Column("dep_id", sa.Integer, sa.ForeignKey("jobs.id"), nullable=False, index=True),
+)
+
+artefacts = sa.Table(
+    "artefacts",
+    metadata,
+    sa.Column("job_id", sa.Integer, sa.ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True),
+    sa.Column("name", sa.String(200), primary_key=True),
+    sa.Column("path", sa.Text, nullable=False),
+)
+
+job_logs = sa.Table(
+    "job_logs",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("job_id", sa.Integer, sa.ForeignKey("jobs.id", ondelete="CASCADE"), nullable=False, index=True),
+    sa.Column("attempt", sa.Integer, nullable=False),
+    sa.Column("text", sa.Text, nullable=False),
+    sa.Column("wall", sa.Float),
+)
+
+
+class DatabaseError(RuntimeError):
+    """The database cannot be opened, reached or written; the message says which and why."""
+
+
+def resolve_url(url: str | None = None) -> str:
+    """``--db`` if given, else ``$JOBS_DB``, else ``sqlite:///results.db``; bare paths become SQLite URLs."""
+    url = url or os.environ.get("JOBS_DB") or DEFAULT_URL
+    if "://" not in url:
+        url = f"sqlite:///{url}"
+    return url
+
+
+def is_sqlite(engine_or_conn) -> bool:
+    return engine_or_conn.dialect.name == "sqlite"
+
+
+_ENGINES: dict[str, Engine] = {}
+
+
+def engine(url: str | None = None, *, create: bool = True) -> Engine:
+    """A cached engine for ``url`` with the schema created (``create``) and checked reachable."""
+    url = resolve_url(url)
+    key = f"{os.getpid()}:{url}"
+    if key in _ENGINES:
+        return _ENGINES[key]
+    try:
+        sa_url = sa.engine.make_url(url)
+    except sa.exc.ArgumentError as e:
+        raise DatabaseError(f"invalid database URL {url!r}: {e}") from None
+    if sa_url.get_backend_name() == "sqlite":
+        db = sa_url.database
+        if db and db != ":memory:" and not Path(db).parent.exists():
+            raise DatabaseError(f"cannot open database {url!r}: directory {str(Path(db).parent)!r} does not exist")
+        eng = sa.create_engine(url, connect_args={"timeout": 60})
+        _sqlite_setup(eng)
+    else:
+        if sa_url.get_backend_name() == "postgresql" and sa_url.drivername == "postgresql":
+            sa_url = sa_url.set(drivername="postgresql+psycopg")
+        eng = sa.create_engine(sa_url, pool_pre_ping=True, pool_size=2, max_overflow=2)
+    try:
+        if create:
+            with transaction(eng) as conn:
+                if not is_sqlite(conn):  # concurrent workers must not race on CREATE TABLE
+                    conn.execute(sa.text("SELECT pg_advisory_xact_lock(7170)"))
+                metadata.create_all(conn)
+        else:
+            with eng.connect() as conn:
+                conn.execute(sa.text("SELECT 1"))
+    except sa.exc.SQLAlchemyError as e:
+        raise DatabaseError(f"cannot use database {_safe(url)}: {_first_line(e)}") from None
+    _ENGINES[key] = eng
+    return eng
+
+
+def _safe(url: str) -> str:
+    return repr(sa.engine.make_url(url).render_as_string(hide_password=True))
+
+
+def _first_line(e: BaseException) -> str:
+    orig = getattr(e, "orig", None) or e
+    text = str(orig).strip().splitlines()
+    return text[0] if text else type(orig).__name__
+
+
+def _sqlite_setup(eng: Engine) -> None:
+    @event.listens_for(eng, "connect")
+    def _on_connect(dbapi_conn, _record):
+        dbapi_conn.isolation_level = None  # we issue BEGIN ourselves
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA busy_timeout = 60000")
+        cur.execute("PRAGMA journal_mode = WAL")
+        cur.execute("PRAGMA synchronous = NORMAL")
+        cur.execute("PRAGMA foreign_keys = ON")
+        cur.close()
+
+    @event.listens_for(eng, "begin")
+    def _on_begin(conn):
+        # Writers take the lock up front: a deferred BEGIN that later upgrades to a
+        # write fails with "database is locked" instead of waiting for busy_timeout.
+        if conn.get_execution_options().get("readonly", False):
+            conn.exec_driver_sql("BEGIN")
+            return
+        _begin_immediate(conn.connection.dbapi_connection)
+
+
+def _begin_immediate(dbapi_conn, deadline_s: float = 120.0) -> None:
+    """BEGIN IMMEDIATE, retried with short random sleeps while another process holds the write lock.
+
+    SQLite's own busy handler sleeps 1, 2, 5, 10, 15... ms between tries; with
+    many processes and millisecond transactions those sleeps, not the work,
+    would set the throughput.
+    """
+    cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA busy_timeout = 1")
+    try:
+        start = time.monotonic()
+        pause = 0.0001
+        while True:
+            try:
+                cur.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as e:
+                if "locked" not in str(e) and "busy" not in str(e):
+                    raise
+                if time.monotonic() - start > deadline_s:
+                    raise
+            time.sleep(random.uniform(0, pause))
+            pause = min(pause * 2, 0.005)
+    finally:
+        cur.execute("PRAGMA busy_timeout = 60000")
+        cur.close()
+
+
+@contextmanager
+def transaction(eng: Engine) -> Iterator[Connection]:
+    """A write transaction (``BEGIN IMMEDIATE`` on SQLite), committed on success."""
+    with eng.begin() as conn:
+        yield conn
+
+
+@contextmanager
+def read(eng: Engine) -> Iterator[Connection]:
+    """A read-only transaction (never blocks writers on SQLite's WAL)."""
+    with eng.connect().execution_options(readonly=True) as conn:
+        with conn.begin():
+            yield conn
+
+
+def now_sql(dialect_name: str) -> sa.ColumnElement:
+    """SQL expression for the database clock in epoch seconds."""
+    if dialect_name == "sqlite":
+        return sa.literal_column("((julianday('now') - 2440587.5) * 86400.0)")
+    return sa.literal_column("extract(epoch from clock_timestamp())::float8")
+
+
+def now(conn: Connection) -> float:
+    """The database server's clock, in epoch seconds (leases never compare two machines' clocks)."""
+    if is_sqlite(conn):
+        return conn.execute(sa.text("SELECT (julianday('now') - 2440587.5) * 86400.0")).scalar_one()
+    return float(conn.execute(sa.text("SELECT extract(epoch from clock_timestamp())")).scalar_one())

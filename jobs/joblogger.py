@@ -1,0 +1,67 @@
+"""The ``log`` a job's experiment writes to: buffered, fenced metric writes into the database."""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from sqlalchemy.engine import Engine
+
+from rpp.experiments import Logger
+
+from . import queue
+from .db import transaction
+
+
+class JobLogger(Logger):
+    """Buffers metrics and writes them in batches, at most every ``flush_s`` seconds and at the end.
+
+    Every batch is written in one transaction that first checks the fence; once
+    the job is no longer ours (lease taken over, cancelled) nothing more is
+    written and :meth:`should_stop` turns True.
+    """
+
+    def __init__(self, eng: Engine, claim: queue.Claim, run_dir: Path, device: str, allow_nan=(),
+                 stop: threading.Event | None = None, flush_s: float = 2.0):
+        super().__init__(run_dir / "checkpoint", device, allow_nan)
+        self.eng = eng
+        self.claim = claim
+        self.run_dir = run_dir
+        self.flush_s = flush_s
+        self.stop_event = stop or threading.Event()
+        self.lost = threading.Event()
+        self.artefacts: dict[str, str] = {}
+        self._buffer: list[tuple[str, int, float, float]] = []
+        self._last_flush = time.monotonic()
+        self._lock = threading.Lock()
+
+    def _record(self, step, scalars):
+        wall = time.time()
+        self._buffer.extend((k, step, v, wall) for k, v in scalars.items())
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        with self._lock:
+            rows, self._buffer = self._buffer, []
+            self._last_flush = time.monotonic()
+            if not rows or self.lost.is_set():
+                return
+            with transaction(self.eng) as conn:
+                if not queue.holds(conn, self.claim.fence):
+                    self.lost.set()
+                    return
+                for i in range(0, len(rows), 5000):
+                    queue.write_metrics(conn, self.claim.id, rows[i:i + 5000])
+
+    def should_stop(self) -> bool:
+        return self.stop_event.is_set() or self.lost.is_set()
+
+    def artefact(self, name: str, path) -> None:
+        path = Path(path).resolve()
+        if not path.exists():
+            raise FileNotFoundError(f"artefact {name!r}: {path} does not exist")
+        self.artefacts[name] = str(path)
+
+    def _may_write(self) -> bool:
+        return not self.lost.is_set()

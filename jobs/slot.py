@@ -1,0 +1,308 @@
+"""One worker slot: a process that claims jobs one at a time and runs them.
+
+Started by ``python -m jobs.worker`` (one per CPU share or GPU). It can be run
+by hand too: ``python -m jobs.slot --db URL --device cpu``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import traceback
+from contextlib import contextmanager
+from pathlib import Path
+
+import sqlalchemy as sa
+
+from rpp.experiments import Interrupted, get
+
+from . import queue
+from .db import DatabaseError, engine, transaction
+from .joblogger import JobLogger
+
+MAX_LOG_BYTES = 8 << 20  # per attempt kept in the database
+
+
+class Slot:
+    """Claims and runs jobs until stopped, out of work (``until_empty``) or at ``max_jobs``."""
+
+    def __init__(self, url: str | None, device: str = "cpu", lease_s: float = 60.0, runs_dir: str = "runs",
+                 until_empty: bool = False, max_jobs: int | None = None, poll_s: float = 1.0,
+                 progress: bool | None = None, index: int = 0, flush_s: float = 2.0):
+        self.eng = engine(url)
+        self.device = device
+        self.lease_s = lease_s
+        self.runs_dir = Path(runs_dir)
+        self.until_empty = until_empty
+        self.max_jobs = max_jobs
+        self.poll_s = poll_s
+        self.flush_s = flush_s
+        self.index = index
+        self.host = socket.gethostname()
+        self.worker = f"{self.host}:{os.getpid()}"
+        self.stop = threading.Event()
+        # Our own terminal output goes to a copy of stderr: fds 1 and 2 are
+        # pointed at each job's log file while the job runs.
+        self.term = os.fdopen(os.dup(2), "w", buffering=1)
+        self.progress = self.term.isatty() if progress is None else progress
+        self.jobs_done = 0
+        self.next_claim: queue.Claim | None = None  # claimed together with the last job's finish
+        self.beat = _Heartbeat(self)
+
+    def say(self, text: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')} {self.worker} {self.device}] {text}", file=self.term, flush=True)
+
+    def run(self) -> int:
+        queue.register_worker(self.eng, self.worker, self.host, os.getpid(), self.device)
+        idle_since = None
+        last_sweep = 0.0
+        while not self.stop.is_set():
+            if self.max_jobs is not None and self.jobs_done >= self.max_jobs:
+                break
+            try:
+                claim, self.next_claim = self.next_claim or queue.claim(self.eng, self.worker, self.device,
+                                                                        self.lease_s), None
+            except sa.exc.OperationalError as e:  # database restarting or unreachable: retry
+                self.say(f"database error, retrying in 5 s: {str(e.orig or e).strip().splitlines()[0]}")
+                self.stop.wait(5)
+                continue
+            if claim is None:
+                if time.monotonic() - last_sweep > 5:
+                    queue.expire_lost(self.eng)
+                    last_sweep = time.monotonic()
+                if self.until_empty and queue.pending(self.eng) == 0:
+                    break
+                idle_since = idle_since or time.monotonic()
+                self.stop.wait(self.poll_s)
+                continue
+            idle_since = None
+            self.run_job(claim)
+            self.jobs_done += 1
+        if self.next_claim is not None:  # claimed with the last finish, but we are stopping
+            queue.release(self.eng, self.next_claim.fence)
+        return 0
+
+    def run_job(self, claim: queue.Claim) -> None:
+        try:
+            exp = get(claim.experiment)
+        except KeyError as e:
+            queue.fail(self.eng, claim.fence, e.args[0])
+            self.say(f"job {claim.id} failed: {e.args[0]}")
+            return
+        if claim.missing:
+            error = "; ".join(claim.missing)
+            queue.fail(self.eng, claim.fence, error)
+            self.say(f"job {claim.id} failed: {error}")
+            return
+        run_dir = self.runs_dir / str(claim.id)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        log = JobLogger(self.eng, claim, run_dir, device=_local_device(self.device),
+                        allow_nan=exp.allow_nan, stop=self.stop, flush_s=self.flush_s)
+        log_path = run_dir / f"attempt-{claim.attempt}.log"
+        label = f"job {claim.id} ({claim.grid}, attempt {claim.attempt}/{claim.max_attempts})"
+        if not self.progress:
+            self.say(f"{label} started")
+        t0 = time.monotonic()
+        outcome, detail = "done", None
+        with _capture(log_path):
+            self.beat.attach(claim, log, log_path)
+            try:
+                summary = exp.run(dict(claim.config), log)
+                log.flush()
+                if log.lost.is_set():
+                    outcome = "lost"
+                elif self.stop.is_set():
+                    outcome = "interrupted"
+            except Interrupted:
+                outcome = "interrupted"
+            except BaseException as e:  # noqa: BLE001 - a job's failure must not kill the worker
+                if isinstance(e, KeyboardInterrupt):
+                    self.stop.set()
+                    outcome = "interrupted"
+                else:
+                    outcome, detail = "failed", traceback.format_exc()
+                    traceback.print_exc()
+                try:
+                    log.flush()
+                except Exception:  # noqa: BLE001
+                    traceback.print_exc()
+            finally:
+                self.beat.detach()
+        dt = time.monotonic() - t0
+        if outcome == "done":
+            more = not self.stop.is_set() and (self.max_jobs is None or self.jobs_done + 1 < self.max_jobs)
+            ok, self.next_claim = queue.finish(self.eng, claim.fence, _jsonable(summary), log.artefacts,
+                                               (self.device, self.lease_s) if more else None)
+            if not ok:
+                outcome = "lost"
+        elif outcome == "failed":
+            status = queue.fail(self.eng, claim.fence, detail)
+            outcome = "lost" if status is None else ("failed, will retry" if status == "queued" else "failed")
+        elif outcome == "interrupted":
+            outcome = "interrupted, re-queued" if queue.release(self.eng, claim.fence) else "lost"
+        if outcome == "lost":
+            outcome = "lost its lease (taken over or cancelled); nothing more written"
+        last = f": {detail.strip().splitlines()[-1]}" if detail else ""
+        if outcome != "done" or not self.progress:
+            self.say(f"{label} {outcome} in {dt:.1f}s{last}")
+
+
+class _Heartbeat:
+    """One thread per slot: renews the current job's lease, reports progress, uploads its output."""
+
+    def __init__(self, slot: Slot):
+        self.slot = slot
+        self.period = max(0.2, min(slot.lease_s / 4, 10.0))
+        self.lock = threading.Lock()  # held while working on the current job
+        self.wake = threading.Event()
+        self.job: tuple[queue.Claim, JobLogger, Path] | None = None
+        self.offset = 0
+        self.bar = None
+        self.last_line = 0.0
+        threading.Thread(target=self._loop, daemon=True, name="heartbeat").start()
+
+    def attach(self, claim: queue.Claim, log: JobLogger, log_path: Path) -> None:
+        with self.lock:
+            self.job, self.offset, self.last_line = (claim, log, log_path), 0, time.monotonic()
+
+    def detach(self) -> None:
+        """Stop working on the current job; after this returns nothing more is written for it."""
+        sys.stdout.flush()
+        sys.stderr.flush()
+        with self.lock:
+            self.upload()
+            self.job = None
+            if self.bar is not None:
+                self.bar.close()
+                self.bar = None
+
+    def _loop(self) -> None:
+        while True:
+            time.sleep(self.period)
+            with self.lock:
+                if self.job is None:
+                    continue
+                claim, log, _ = self.job
+                try:
+                    if not queue.heartbeat(self.slot.eng, claim.fence, self.slot.lease_s, log.step, log.total):
+                        log.lost.set()
+                        continue
+                    self.upload()
+                except Exception as e:  # noqa: BLE001 - a flaky database must not kill the job; the lease decides
+                    print(f"heartbeat failed: {e}", file=sys.stderr)
+                self._show(claim, log)
+
+    def _show(self, claim, log) -> None:
+        if not self.slot.progress:
+            if time.monotonic() - self.last_line > 60:
+                self.last_line = time.monotonic()
+                self.slot.say(f"job {claim.id} at step {log.step}/{log.total or '?'}")
+            return
+        if log.step is None:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=log.total, desc=f"job {claim.id}", position=self.slot.index,
+                            file=self.slot.term, leave=False, dynamic_ncols=True)
+        self.bar.total = log.total
+        self.bar.n = log.step + 1
+        self.bar.refresh()
+
+    def upload(self) -> None:
+        """Copy new output of the job's log file into the database (fenced). Call with the lock held."""
+        if self.job is None:
+            return
+        claim, _, log_path = self.job
+        try:
+            size = log_path.stat().st_size
+        except OSError:
+            return
+        if size <= self.offset or self.offset >= MAX_LOG_BYTES:
+            return
+        with open(log_path, "rb") as f:
+            f.seek(self.offset)
+            chunk = f.read(min(size, MAX_LOG_BYTES) - self.offset)
+        text = chunk.decode("utf-8", "replace")
+        if self.offset + len(chunk) >= MAX_LOG_BYTES:
+            text += f"\n[log truncated at {MAX_LOG_BYTES} bytes; the full file is {log_path}]\n"
+        with transaction(self.slot.eng) as conn:
+            if queue.holds(conn, claim.fence):
+                queue.write_log(conn, claim.id, claim.attempt, text)
+                self.offset += len(chunk)
+
+
+@contextmanager
+def _capture(path: Path):
+    """Point fds 1 and 2 (Python and C output alike) at ``path`` for the duration."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    try:
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for f in (fd, *saved):
+            os.close(f)
+
+
+def _local_device(device: str) -> str:
+    # CUDA_VISIBLE_DEVICES holds the one physical GPU: inside this process it is cuda:0
+    return "cuda:0" if device.startswith("cuda") else device
+
+
+def _jsonable(summary):
+    import json
+
+    if summary is None:
+        return None
+    return json.loads(json.dumps(summary, default=float))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jobs.slot", description=__doc__)
+    ap.add_argument("--db")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--lease", type=float, default=60.0)
+    ap.add_argument("--runs-dir", default=os.environ.get("JOBS_RUNS_DIR", "runs"))
+    ap.add_argument("--until-empty", action="store_true")
+    ap.add_argument("--max-jobs", type=int)
+    ap.add_argument("--poll", type=float, default=1.0)
+    ap.add_argument("--flush", type=float, default=2.0)
+    ap.add_argument("--index", type=int, default=0)
+    ap.add_argument("--progress", choices=["auto", "on", "off"], default="auto")
+    args = ap.parse_args(argv)
+    progress = {"auto": None, "on": True, "off": False}[args.progress]
+    try:
+        slot = Slot(args.db, args.device, args.lease, args.runs_dir, args.until_empty, args.max_jobs,
+                    args.poll, progress, args.index, args.flush)
+    except DatabaseError as e:
+        print(f"jobs.slot: error: {e}", file=sys.stderr)
+        return 1
+
+    def _stop(signum, _frame):
+        if slot.stop.is_set() and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        slot.stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        return slot.run()
+    except DatabaseError as e:
+        slot.say(f"error: {e}")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

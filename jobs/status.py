@@ -1,0 +1,76 @@
+"""Where things stand: per-grid counts, running jobs, failed jobs.
+
+Examples:
+  python -m jobs.status
+  python -m jobs.status --grid windy_pendulum
+"""
+from __future__ import annotations
+
+import sqlalchemy as sa
+
+from . import cli
+from .db import engine, jobs, now, read
+from .queue import _unmet_needs
+
+COLUMNS = ("queued", "waiting", "running", "done", "failed", "cancelled")
+
+
+def report(eng, grid: str | None = None) -> str:
+    with read(eng) as conn:
+        t = now(conn)
+        where = [jobs.c.grid == grid] if grid else []
+        counts: dict[str, dict[str, int]] = {}
+        q = sa.select(jobs.c.grid, jobs.c.status, sa.func.count()).where(*where).group_by(jobs.c.grid, jobs.c.status)
+        for g, st, n in conn.execute(q):
+            counts.setdefault(g, dict.fromkeys(COLUMNS, 0))[st] = n
+        q = (sa.select(jobs.c.grid, sa.func.count())
+             .where(jobs.c.status == "queued", _unmet_needs(), *where).group_by(jobs.c.grid))
+        for g, n in conn.execute(q):
+            counts[g]["waiting"] = n
+            counts[g]["queued"] -= n
+        running = conn.execute(
+            sa.select(jobs.c.id, jobs.c.grid, jobs.c.worker, jobs.c.device, jobs.c.attempt, jobs.c.step,
+                      jobs.c.total_steps, jobs.c.heartbeat, jobs.c.lease_until)
+            .where(jobs.c.status == "running", *where).order_by(jobs.c.id)).all()
+        failed = conn.execute(
+            sa.select(jobs.c.id, jobs.c.grid, jobs.c.attempt, jobs.c.error)
+            .where(jobs.c.status == "failed", *where).order_by(jobs.c.id)).all()
+    if not counts:
+        return f"no jobs{' in grid ' + grid if grid else ''}"
+    lines = [_table(["grid", *COLUMNS, "total"],
+                    [[g, *(c[k] for k in COLUMNS), sum(c.values())] for g, c in sorted(counts.items())])]
+    if running:
+        rows = []
+        for r in running:
+            progress = f"{(r.step or 0) + 1 if r.step is not None else 0}/{r.total_steps or '?'}"
+            state = "" if (r.lease_until or 0) >= t else "  lease expired"
+            rows.append([r.id, r.grid, r.worker, r.device, r.attempt, progress,
+                         f"{t - r.heartbeat:.0f}s ago{state}" if r.heartbeat else "-"])
+        lines += ["", "running:", _table(["job", "grid", "worker", "device", "attempt", "step", "heartbeat"], rows)]
+    if failed:
+        rows = [[r.id, r.grid, r.attempt, _last_line(r.error)] for r in failed]
+        lines += ["", "failed:", _table(["job", "grid", "attempts", "error"], rows)]
+    return "\n".join(lines)
+
+
+def _last_line(text: str | None) -> str:
+    lines = [ln for ln in (text or "").strip().splitlines() if ln.strip()]
+    return lines[-1][:200] if lines else ""
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    cells = [[str(c) for c in header]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in cells)
+
+
+def main() -> int:
+    ap = cli.parser("jobs.status", __doc__)
+    ap.add_argument("--grid", help="only this grid")
+    args = ap.parse_args()
+    print(report(engine(args.db), args.grid))
+    return 0
+
+
+if __name__ == "__main__":
+    cli.run("jobs.status", main)

@@ -1,0 +1,124 @@
+"""Run queued jobs on this machine's GPUs or CPUs.
+
+One process per slot: ``--devices auto`` takes every visible GPU (one slot
+each), else ``--workers`` CPU slots with the cores split between them. Each GPU
+slot sees only its GPU (CUDA_VISIBLE_DEVICES is set before torch starts).
+
+Examples:
+  python -m jobs.worker                      # all GPUs, or one CPU slot, forever
+  python -m jobs.worker --workers 2 --until-empty
+  python -m jobs.worker --devices cuda:0,cuda:1 --db postgresql://host/db
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from . import cli
+from .db import engine, resolve_url
+
+
+def visible_gpus() -> list[str]:
+    """GPUs this machine shows, without importing torch (nvidia-smi, then CUDA_VISIBLE_DEVICES)."""
+    env = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if env is not None:
+        return [f"cuda:{d.strip()}" for d in env.split(",") if d.strip() and d.strip() != "-1"]
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=index", "--format=csv,noheader"],
+                             capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return []
+    return [f"cuda:{line.strip()}" for line in out.stdout.splitlines() if line.strip().isdigit()]
+
+
+def plan_slots(devices: str, workers: int | None) -> list[tuple[str, dict[str, str]]]:
+    """(device, extra environment) per slot."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if devices == "auto":
+        gpus = visible_gpus()
+        names = gpus * (workers or 1) if gpus else ["cpu"] * (workers or 1)
+    else:
+        names = [d.strip() for d in devices.split(",") if d.strip()]
+        for d in names:
+            if d != "cpu" and not (d.startswith("cuda:") and d[5:].isdigit()):
+                raise ValueError(f"--devices: {d!r} is not cpu or cuda:N")
+        if workers and len(names) == 1:
+            names = names * workers
+    n_cpu = sum(d == "cpu" for d in names)
+    threads = str(max(1, cores // max(1, n_cpu)))
+    slots = []
+    for d in names:
+        env = {"OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads} if d == "cpu" else {
+            "CUDA_VISIBLE_DEVICES": d.split(":")[1], "OMP_NUM_THREADS": str(max(1, cores // len(names)))}
+        if d == "cpu":
+            env["CUDA_VISIBLE_DEVICES"] = ""
+        slots.append((d, env))
+    return slots
+
+
+def main() -> int:
+    ap = cli.parser("jobs.worker", __doc__)
+    ap.add_argument("--devices", default="auto", help="auto, cpu, or a list like cuda:0,cuda:1 (default: auto)")
+    ap.add_argument("--workers", type=int, help="slots per device list (CPU default: 1)")
+    ap.add_argument("--until-empty", action="store_true", help="exit once no job is queued or running")
+    ap.add_argument("--max-jobs", type=int, metavar="K", help="each slot exits after K jobs")
+    ap.add_argument("--lease", type=float, default=60.0, metavar="S",
+                    help="seconds without a heartbeat before another worker may take a job over (default 60)")
+    ap.add_argument("--runs-dir", default=os.environ.get("JOBS_RUNS_DIR", "runs"),
+                    help="checkpoints and artefacts go to RUNS_DIR/JOB_ID (default: $JOBS_RUNS_DIR or runs); "
+                         "share it between machines for resuming elsewhere")
+    ap.add_argument("--poll", type=float, default=1.0, help="seconds between claims when idle")
+    ap.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
+                    help="progress bars (auto: only on a terminal)")
+    args = ap.parse_args()
+    if args.workers is not None and args.workers < 1:
+        ap.error("--workers must be >= 1")
+    if args.max_jobs is not None and args.max_jobs < 1:
+        ap.error("--max-jobs must be >= 1")
+    if args.lease <= 0:
+        ap.error("--lease must be > 0")
+    try:
+        slots = plan_slots(args.devices, args.workers)
+    except ValueError as e:
+        ap.error(str(e))
+    url = resolve_url(args.db)
+    engine(url)  # fail fast, with one line, if the database is unusable
+    procs: list[subprocess.Popen] = []
+    for i, (device, env) in enumerate(slots):
+        cmd = [sys.executable, "-m", "jobs.slot", "--db", url, "--device", device, "--lease", str(args.lease),
+               "--runs-dir", args.runs_dir, "--poll", str(args.poll), "--index", str(i),
+               "--progress", args.progress]
+        if args.until_empty:
+            cmd.append("--until-empty")
+        if args.max_jobs:
+            cmd += ["--max-jobs", str(args.max_jobs)]
+        procs.append(subprocess.Popen(cmd, env={**os.environ, **env}))
+    if sys.stderr.isatty() or args.progress == "on":
+        pass
+    else:
+        print(f"jobs.worker: {len(procs)} slot(s) on {', '.join(d for d, _ in slots)}", file=sys.stderr, flush=True)
+
+    def _forward(signum, _frame):
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)  # a terminal already sent SIGINT to the slots
+
+    signal.signal(signal.SIGTERM, _forward)
+    signal.signal(signal.SIGINT, _forward)
+    codes = []
+    for p in procs:
+        while True:
+            try:
+                codes.append(p.wait())
+                break
+            except KeyboardInterrupt:
+                continue
+    bad = [c for c in codes if c not in (0, -signal.SIGTERM, -signal.SIGINT)]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    cli.run("jobs.worker", main)

@@ -1,0 +1,47 @@
+"""Run one experiment without a database: ``python -m rpp.experiments NAME --cfg key=value ...``."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import yaml
+
+from . import REGISTRY, PrintLogger, ValidationError, get
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m rpp.experiments", description=__doc__)
+    ap.add_argument("name", nargs="?", help="experiment name (omit to list them)")
+    ap.add_argument("--cfg", nargs="*", default=[], metavar="KEY=VALUE", help="parameters (values parsed as YAML)")
+    ap.add_argument("--dir", default=None, help="checkpoint directory (default: a fresh temporary one)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--every", type=int, default=1, help="print every k-th step")
+    args = ap.parse_args(argv)
+    if args.name is None:
+        for name in REGISTRY:
+            exp = REGISTRY[name]
+            print(f"{name:20s} {exp.doc}")
+        return 0
+    try:
+        exp = get(args.name)
+    except KeyError as e:
+        ap.error(e.args[0])
+    cfg = {}
+    for item in args.cfg:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--cfg expects KEY=VALUE, got {item!r}")
+        cfg[key] = yaml.safe_load(value)
+    try:
+        cfg = exp.validate(cfg)
+    except ValidationError as e:
+        ap.error(str(e))
+    log = PrintLogger(args.dir, device=args.device, allow_nan=exp.allow_nan, every=args.every)
+    summary = exp.run(cfg, log)
+    print(json.dumps(summary, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""An experiment: a parameter schema plus a ``run(cfg, log)`` function."""
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+_TYPES: dict[str, tuple[type, ...]] = {
+    "int": (int,),
+    "float": (int, float),
+    "str": (str,),
+    "bool": (bool,),
+    "list": (list, tuple),
+    "dict": (dict,),
+    "path": (str,),
+}
+
+
+class ValidationError(ValueError):
+    """A job configuration does not fit its experiment's schema.
+
+    ``key`` names the offending parameter so that callers can point at the
+    place in a grid file that set it.
+    """
+
+    def __init__(self, key: str | None, message: str):
+        super().__init__(f"{key}: {message}" if key else message)
+        self.key = key
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of an experiment.
+
+    Args:
+        type: one of ``int float str bool list dict path``.
+        default: value used when a job does not set it; ``Param.REQUIRED`` if it must be set.
+        help: one line for ``--help`` and error messages.
+        choices: allowed values, if the parameter is categorical.
+        min: inclusive lower bound for numbers.
+    """
+
+    type: str
+    default: Any = None
+    help: str = ""
+    choices: tuple | None = None
+    min: float | None = None
+
+    REQUIRED = object()
+
+    def __post_init__(self):
+        if self.type not in _TYPES:
+            raise TypeError(f"unknown parameter type {self.type!r}; use one of {sorted(_TYPES)}")
+
+    def check(self, key: str, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise ValidationError."""
+        if value is None and self.default is None:
+            return None  # optional parameter left unset
+        ok = isinstance(value, _TYPES[self.type])
+        if self.type in ("int", "float") and isinstance(value, bool):
+            ok = False
+        if not ok:
+            raise ValidationError(key, f"expected {self.type}, got {type(value).__name__} {value!r}")
+        if self.type == "float":
+            value = float(value)
+            if not math.isfinite(value):
+                raise ValidationError(key, f"must be finite, got {value!r}")
+        if self.type == "list":
+            value = list(value)
+        if self.choices is not None and value not in self.choices:
+            raise ValidationError(key, f"{value!r} is not one of {list(self.choices)}")
+        if self.min is not None and value < self.min:
+            raise ValidationError(key, f"must be >= {self.min}, got {value!r}")
+        return value
+
+
+@dataclass
+class Experiment:
+    """A named experiment.
+
+    Args:
+        name: the REGISTRY key and the grid files' ``experiment:`` value.
+        params: parameter name -> :class:`Param`. ``seed`` is always accepted.
+        run: ``run(cfg, log) -> dict`` of summary metrics.
+        allow_nan: metric keys that may legitimately be NaN (everything else NaN fails the job).
+        doc: one-line description.
+    """
+
+    name: str
+    params: dict[str, Param]
+    run: Callable[[dict, Any], dict | None]
+    allow_nan: frozenset[str] = field(default_factory=frozenset)
+    doc: str = ""
+
+    def validate(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
+        """Return the full config (defaults filled in), or raise ValidationError naming the key."""
+        params = dict(self.params)
+        params.setdefault("seed", Param("int", 0, "random seed"))
+        out: dict[str, Any] = {}
+        for key, value in cfg.items():
+            if key not in params:
+                near = difflib.get_close_matches(key, list(params), n=1)
+                hint = f" (did you mean {near[0]!r}?)" if near else ""
+                raise ValidationError(key, f"unknown parameter of experiment {self.name!r}{hint}")
+            out[key] = params[key].check(key, value)
+        for key, p in params.items():
+            if key not in out:
+                if p.default is Param.REQUIRED:
+                    raise ValidationError(key, f"required parameter of experiment {self.name!r} is not set")
+                out[key] = p.default
+        return {k: out[k] for k in sorted(out)}

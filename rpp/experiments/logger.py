@@ -1,0 +1,143 @@
+"""The ``log`` object an experiment receives, and a database-free implementation."""
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+CHECKPOINT_FILE = "checkpoint.pkl"
+
+
+class Interrupted(Exception):
+    """Raised by an experiment (or ``log.log``) to stop early; the job goes back in the queue."""
+
+
+class Logger:
+    """Base class of experiment loggers.
+
+    Args:
+        checkpoint_dir: a directory private to this run; created if missing.
+        device: where the experiment should put its tensors.
+        allow_nan: metric keys that may be NaN; any other NaN/inf raises FloatingPointError.
+    """
+
+    def __init__(self, checkpoint_dir: str | os.PathLike, device: str = "cpu", allow_nan=()):
+        self.checkpoint_dir = Path(checkpoint_dir)
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        self.device = device
+        self.allow_nan = frozenset(allow_nan)
+        self.total: int | None = None
+        self.step: int | None = None
+
+    # --- metrics -----------------------------------------------------------------
+    def log(self, step: int, **scalars: float) -> None:
+        """Record scalar metrics at ``step`` (one value per key and step; a repeat overwrites)."""
+        step = int(step)
+        clean = {}
+        for key, value in scalars.items():
+            value = float(value)
+            if not math.isfinite(value) and key not in self.allow_nan:
+                raise FloatingPointError(f"metric {key!r} is {value} at step {step}")
+            clean[key] = value
+        self.step = step
+        self._record(step, clean)
+
+    def _record(self, step: int, scalars: dict[str, float]) -> None:
+        raise NotImplementedError
+
+    def flush(self) -> None:
+        """Write buffered metrics now."""
+
+    def set_total(self, total: int) -> None:
+        """Declare how many steps the run will take (for progress bars and status)."""
+        self.total = int(total)
+
+    # --- control -------------------------------------------------------------------
+    def should_stop(self) -> bool:
+        """True when the run should checkpoint and return (worker stopping, lease lost)."""
+        return False
+
+    # --- checkpoints and artefacts ---------------------------------------------------
+    def save_checkpoint(self, state: Any) -> None:
+        """Flush metrics, then atomically replace the checkpoint with ``state``.
+
+        Flushing first guarantees that a resumed run never lacks the metrics of
+        steps before its checkpoint.
+        """
+        self.flush()
+        if not self._may_write():
+            return
+        fd, tmp = tempfile.mkstemp(dir=self.checkpoint_dir, prefix=".ckpt-")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                _dump(state, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.checkpoint_dir / CHECKPOINT_FILE)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    def load_checkpoint(self) -> Any | None:
+        """The state of the last :meth:`save_checkpoint`, or None when starting fresh."""
+        path = self.checkpoint_dir / CHECKPOINT_FILE
+        if not path.exists():
+            return None
+        with open(path, "rb") as f:
+            return _load(f)
+
+    def artefact(self, name: str, path: str | os.PathLike) -> None:
+        """Register a file produced by this run under ``name`` (for grids that ``need`` it)."""
+
+    def _may_write(self) -> bool:
+        return True
+
+
+def _dump(state, f) -> None:
+    if "torch" in sys.modules:  # tensors pickle fine, but torch.save keeps storages compact
+        import torch
+
+        torch.save(state, f)
+    else:
+        pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _load(f):
+    head = f.read(2)
+    f.seek(0)
+    if head == b"PK":  # torch.save zip format
+        import torch
+
+        return torch.load(f, weights_only=False)
+    return pickle.load(f)
+
+
+class PrintLogger(Logger):
+    """Prints metrics to stdout; for running an experiment without a database.
+
+    Examples:
+        >>> from rpp.experiments import get, PrintLogger
+        >>> exp = get("selftest")
+        >>> summary = exp.run(exp.validate({"steps": 3}), PrintLogger("/tmp/selftest-run"))  # doctest: +SKIP
+    """
+
+    def __init__(self, checkpoint_dir=None, device: str = "cpu", allow_nan=(), every: int = 1, file=None):
+        if checkpoint_dir is None:
+            checkpoint_dir = tempfile.mkdtemp(prefix="rpp-run-")
+        super().__init__(checkpoint_dir, device, allow_nan)
+        self.every = max(1, int(every))
+        self.file = file or sys.stdout
+        self.history: list[tuple[int, dict[str, float]]] = []
+
+    def _record(self, step, scalars):
+        self.history.append((step, scalars))
+        if step % self.every == 0:
+            body = " ".join(f"{k}={v:.6g}" for k, v in scalars.items())
+            print(f"step {step}: {body}", file=self.file, flush=True)
+
+    def artefact(self, name, path):
+        print(f"artefact {name}: {path}", file=self.file, flush=True)
