@@ -15,14 +15,12 @@ import sys
 from pathlib import Path
 
 import matplotlib
+import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from jobs import results
+from jobs.cli import run
 
-from jobs import results  # noqa: E402
-from jobs.cli import run  # noqa: E402
-
-from .frames import curves, label, setting_columns, summary_table  # noqa: E402
+from .frames import curves, label, setting_columns, summary_table
 
 
 def plot_curves(metrics, key: str, by: list[str], ax, logy: bool = False) -> None:
@@ -90,6 +88,7 @@ def main() -> int:
     ap.add_argument("--out", default="figures", help="output directory (default: figures/GRID)")
     ap.add_argument("--keys", nargs="*", help="only these metric keys")
     args = ap.parse_args()
+    matplotlib.use("Agg")  # files only; notebooks importing this module keep their own backend
     for grid in args.grid:
         out = Path(args.out) if len(args.grid) == 1 else Path(args.out) / grid
         regenerate(grid, out, args.db, args.keys)

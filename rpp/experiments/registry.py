@@ -10,6 +10,7 @@ from .experiment import Experiment
 # name -> module defining EXPERIMENT. Add a paper experiment here.
 _MODULES: dict[str, str] = {
     "selftest": "rpp.experiments.selftest",
+    "inertia": "rpp.experiments.inertia",
 }
 
 

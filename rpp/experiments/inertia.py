@@ -1,0 +1,123 @@
+"""Inertia and modified inertia (EMLP's O(3) task; RPP paper section 6.1).
+
+Inputs are the masses and positions of 5 point masses (``5 Scalar + 5 V``), the
+target is the 3x3 inertia tensor ``sum_i m_i (|x_i|^2 I - x_i x_i^T)`` (``V**2``),
+exactly O(3)-equivariant. The *modified* inertia adds ``0.3 (I e_z) e_z^T``, which
+only an O(2) about z respects: the data are less symmetric than the model, the
+case RPP is for. Test MSE after 500 epochs on 1000 points (10 trials, original
+code): MLP 4.79, EMLP 1.19, RPP below EMLP.
+"""
+from __future__ import annotations
+
+import time
+
+from .experiment import Experiment, Param
+from .models import MODELS, build_model
+
+GROUPS = ("O3", "SO3")
+
+
+def make_data(n: int, seed: int, modified: bool, k: int = 5):
+    """(X, Y): n samples with X = (masses, positions) of k bodies and Y the flattened (modified) inertia."""
+    import torch
+    import torch.nn.functional as F
+
+    gen = torch.Generator().manual_seed(seed)
+    X = torch.randn(n, 4 * k, generator=gen, dtype=torch.float64)
+    X[:, :k] = F.softplus(X[:, :k])  # masses
+    m, r = X[:, :k], X[:, k:].reshape(n, k, 3)
+    eye = torch.eye(3, dtype=X.dtype)
+    r2 = (r**2).sum(-1)[..., None, None]
+    inertia = (m[..., None, None] * (r2 * eye - r[..., :, None] * r[..., None, :])).sum(1)
+    if modified:
+        g = eye[2]
+        inertia = inertia + 0.3 * (inertia @ g)[:, :, None] * g[None, None, :]
+    return X.float(), inertia.reshape(n, 9).float()
+
+
+def run(cfg: dict, log) -> dict:
+    import torch
+
+    from rpp.groups import SO, O
+    from rpp.nn import equivariance_error
+    from rpp.reps import Scalar, V
+
+    torch.manual_seed(cfg["seed"])
+    device = torch.device(log.device)
+    G = {"O3": O(3), "SO3": SO(3)}[cfg["group"]]
+    rep_in, rep_out = (5 * Scalar + 5 * V)(G), (V**2)(G)
+    modified = cfg["dataset"] == "modified_inertia"
+    Xtr, Ytr = (t.to(device) for t in make_data(cfg["n_train"], 2 * cfg["seed"], modified))
+    Xte, Yte = (t.to(device) for t in make_data(cfg["n_test"], 2 * cfg["seed"] + 1, modified))
+
+    t0 = time.perf_counter()
+    model = build_model(cfg["model"], rep_in, rep_out, G, cfg).to(device)
+    build_s = time.perf_counter() - t0
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    n, bs = len(Xtr), min(cfg["batch_size"], len(Xtr))
+    steps_per_epoch = (n + bs - 1) // bs
+    log.set_total(cfg["epochs"] * steps_per_epoch)
+
+    def test_mse() -> float:
+        model.eval()
+        with torch.no_grad():
+            out = torch.cat([model(x) for x in Xte.split(1000)])
+        model.train()
+        return ((out - Yte) ** 2).mean().item()
+
+    start = 0
+    state = log.load_checkpoint()
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        torch.set_rng_state(state["rng"])
+        start = state["epoch"]
+    for epoch in range(start, cfg["epochs"]):
+        if log.should_stop():
+            break
+        perm = torch.randperm(n, device=device)
+        for i in range(steps_per_epoch):
+            idx = perm[i * bs:(i + 1) * bs]
+            mse = ((model(Xtr[idx]) - Ytr[idx]) ** 2).mean()
+            loss = mse + model.prior_penalty() / n
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step = epoch * steps_per_epoch + i
+            log.log(step, train_mse=mse.item(), loss=loss.item())
+        if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
+            log.log(step, test_mse=test_mse())
+        if cfg["checkpoint_every"] and (epoch + 1) % cfg["checkpoint_every"] == 0:
+            log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
+                                 "rng": torch.get_rng_state(), "epoch": epoch + 1})
+    else:
+        err = equivariance_error(model, rep_in, rep_out, G, Xte[:500])
+        return {"test_mse": test_mse(), "equivariance_error": float(err), "build_s": build_s,
+                "params": sum(p.numel() for p in model.parameters())}
+    log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
+                         "rng": torch.get_rng_state(), "epoch": epoch})
+    return {}
+
+
+EXPERIMENT = Experiment(
+    name="inertia",
+    doc="O(3) inertia / modified inertia regression: MLP vs EMLP vs RPP-EMLP",
+    run=run,
+    params={
+        "dataset": Param("str", "modified_inertia", "inertia (exactly O(3)) or modified_inertia (O(2) about z)",
+                         choices=("inertia", "modified_inertia")),
+        "model": Param("str", "rpp", "network", choices=MODELS),
+        "group": Param("str", "O3", "symmetry group of EMLP / RPP", choices=GROUPS),
+        "n_train": Param("int", 1000, "training points", min=1),
+        "n_test": Param("int", 1000, "test points", min=1),
+        "epochs": Param("int", 500, "passes over the training set", min=1),
+        "batch_size": Param("int", 500, "minibatch size", min=1),
+        "lr": Param("float", 3e-3, "Adam learning rate", min=0),
+        "ch": Param("int", 384, "hidden channels", min=1),
+        "num_layers": Param("int", 3, "hidden layers", min=1),
+        "equiv_prior_var": Param("float", 1e6, "RPP: prior variance of the equivariant path", min=0),
+        "basic_prior_var": Param("float", 1.0, "RPP: prior variance of the free path", min=0),
+        "eval_every": Param("int", 10, "epochs between test evaluations", min=1),
+        "checkpoint_every": Param("int", 50, "epochs between checkpoints (0: never)", min=0),
+    },
+)

@@ -1,0 +1,89 @@
+"""analysis/: figures, tables and notebooks regenerate from a real database."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analysis.frames import curves, setting_columns, summary_table
+from jobs import results
+from jobs.db import engine
+from jobs.grid import load_specs
+from jobs.queue import submit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def small_db(tmp_path_factory):
+    """A database with a finished selftest grid: 2 settings x 3 seeds, 1 failed job."""
+    tmp = tmp_path_factory.mktemp("analysis")
+    url = f"sqlite:///{tmp / 'results.db'}"
+    grid = tmp / "g.yaml"
+    grid.write_text("name: agrid\nexperiment: selftest\nseeds: 3\ngrid:\n  steps: [5, 8]\n"
+                    "overrides:\n  - match: {steps: 8, seed: 2}\n    set: {fail_at_step: 3}\nmax_attempts: 1\n")
+    submit(engine(url), load_specs(grid))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--until-empty", "--poll", "0.1",
+                          "--runs-dir", str(tmp / "runs"), "--progress", "off"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return url, tmp
+
+
+def test_frames_pool_seeds_per_setting(small_db):
+    url, _ = small_db
+    jobs = results.jobs(url, "agrid")
+    assert len(jobs) == 6 and (jobs.status == "done").sum() == 5
+    assert setting_columns(jobs) == ["fail_at_step", "steps"]  # both vary; seed never counts as a setting
+    m = results.metrics(url, "agrid", keys=["y"])
+    c = curves(m, "y", ["steps"])
+    # y = step**2 in every seed: mean is exact, spread zero, and the failed job's 3 steps are counted
+    assert set(c.columns) >= {"steps", "step", "mean", "std", "n"}
+    row = c[(c.steps == 8) & (c.step == 2)].iloc[0]
+    assert row["mean"] == 4.0 and row["n"] == 3
+    assert c[(c.steps == 8) & (c.step == 5)].iloc[0]["n"] == 2
+    table = summary_table(jobs, ["steps"])
+    assert list(table.n) == [3, 2]
+    assert table.loc[table.steps == 5, "final_y"].iloc[0] == "16 ± 0"
+
+
+def test_figures_cli_writes_every_metric_and_table(small_db):
+    url, tmp = small_db
+    out_dir = tmp / "figs"
+    out = subprocess.run([sys.executable, "-m", "analysis.figures", "--db", url, "--grid", "agrid", "--out", str(out_dir)],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    for name in ("x.png", "y.png", "summary.md", "summary.csv", "jobs.csv"):
+        assert (out_dir / name).stat().st_size > 0, name
+    assert (out_dir / "x.png").read_bytes()[:4] == b"\x89PNG"
+    assert pd.read_csv(out_dir / "jobs.csv").shape[0] == 6
+    assert "6 jobs" in out.stdout
+
+
+def test_figures_cli_unknown_grid_is_one_line(small_db):
+    url, _ = small_db
+    out = subprocess.run([sys.executable, "-m", "analysis.figures", "--db", url, "--grid", "nope"],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0
+    assert "no jobs of grid 'nope'" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("notebook", sorted((ROOT / "analysis" / "notebooks").glob("*.ipynb")), ids=lambda p: p.name)
+def test_notebooks_execute(small_db, notebook, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    url, _ = small_db
+    monkeypatch.setenv("JOBS_DB", url)
+    monkeypatch.setenv("RPP_NOTEBOOK_GRID", "agrid")
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    nb = nbformat.read(notebook, as_version=4)
+    nbclient.NotebookClient(nb, timeout=180, kernel_name="python3",
+                            resources={"metadata": {"path": str(notebook.parent)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any("image/png" in o.get("data", {}) for o in outputs), "the notebook drew no figure"
