@@ -1,0 +1,434 @@
+"""Matrix groups given by generators, with emlp's conventions.
+
+A :class:`Group` acting on R^d is described by
+``discrete_generators`` (M, d, d) and ``lie_algebra`` (N, d, d), both float64 tensors.
+Every element is a product of ``expm(sum_i z_i A_i)`` and words in the discrete generators.
+
+Families (emlp conventions, so code and numbers carry over):
+
+* ``SO(n)``, ``O(n)``, ``SL(n)``, ``GL(n)`` on R^n; ``Trivial(n)`` on R^n.
+* ``Z(n)``, ``S(n)`` on R^n by permutation matrices; ``D(k)`` (dihedral, order 2k) on R^2.
+* ``SO13`` (proper Lorentz group, SO(1,3) incl. -I), ``SO13p`` (identity component),
+  ``O13`` = ``Lorentz`` (full Lorentz group) on R^4 with metric diag(-1, 1, 1, 1).
+* ``Embed(G, d, slice)``: G acting on coordinates ``slice`` of R^d, identity elsewhere;
+  ``SO2eR3`` / ``O2eR3``: SO(2) / O(2) acting on R^3 about the z axis.
+* ``G1 * G2``: direct product acting block-diagonally on the direct sum of the base spaces.
+* ``Group.from_generators(discrete=..., lie_algebra=..., name=...)``: any custom group.
+
+Groups compare and hash by ``(name, params)`` so they can key caches; custom groups include a
+digest of their generators in ``params``.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+from typing import Iterable, Sequence
+
+import numpy as np
+import torch
+
+__all__ = [
+    "Group", "ProductGroup", "SO", "O", "SL", "GL", "Z", "S", "D", "Trivial", "SO13", "SO13p", "O13",
+    "Lorentz", "Embed", "SO2eR3", "O2eR3", "Reflection",
+]
+
+_DT = torch.float64
+
+
+def _as_generators(x, d: int | None, what: str) -> torch.Tensor:
+    if x is None:
+        if d is None:
+            raise ValueError(f"cannot infer the dimension: no {what} given")
+        return torch.zeros((0, d, d), dtype=_DT)
+    t = torch.as_tensor(np.asarray(x, dtype=np.float64) if not isinstance(x, torch.Tensor) else x)
+    t = t.to(_DT)
+    if t.ndim == 2:
+        t = t[None]
+    if t.ndim != 3 or t.shape[1] != t.shape[2]:
+        raise ValueError(f"{what} must have shape (M, d, d), got {tuple(t.shape)}")
+    if d is not None and t.shape[0] > 0 and t.shape[1] != d:
+        raise ValueError(f"{what} act on R^{t.shape[1]} but the group acts on R^{d}")
+    if t.shape[0] == 0 and d is not None:
+        t = torch.zeros((0, d, d), dtype=_DT)
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{what} contain non-finite entries")
+    return t.contiguous()
+
+
+def _digest(*tensors: torch.Tensor) -> str:
+    h = hashlib.sha256()
+    for t in tensors:
+        h.update(str(tuple(t.shape)).encode())
+        h.update(np.ascontiguousarray(t.numpy()).tobytes())
+    return h.hexdigest()[:16]
+
+
+class Group:
+    """A matrix group acting on R^d, given by discrete generators and a Lie algebra basis.
+
+    Attributes: ``d``, ``discrete_generators`` (M, d, d), ``lie_algebra`` (N, d, d),
+    ``blocks`` (tuple of (lo, hi) coordinate ranges each left invariant by the group; the whole space
+    for a plain group, the factors' spaces for a product group).
+    """
+
+    def __init__(self, name: str, params: tuple, discrete_generators, lie_algebra, d: int | None = None,
+                 blocks: Sequence[tuple[int, int]] | None = None):
+        if d is None:
+            for x in (discrete_generators, lie_algebra):
+                if x is not None and np.asarray(x).size > 0:
+                    d = int(np.asarray(x).shape[-1])
+                    break
+        self.discrete_generators = _as_generators(discrete_generators, d, "discrete generators")
+        d = self.discrete_generators.shape[-1]
+        self.lie_algebra = _as_generators(lie_algebra, d, "Lie algebra generators")
+        if self.lie_algebra.shape[-1] != d:
+            raise ValueError("discrete generators and Lie algebra act on different dimensions")
+        if d < 1:
+            raise ValueError("a group must act on R^d with d >= 1")
+        self.d = int(d)
+        self.name = str(name)
+        self.params = tuple(params)
+        self.blocks = tuple((int(a), int(b)) for a, b in (blocks or [(0, self.d)]))
+        self._check_blocks()
+        self._orth = None
+        self._perm = None
+
+    # ---- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_generators(cls, discrete=None, lie_algebra=None, name: str = "G",
+                        blocks: Sequence[int] | None = None) -> "Group":
+        """A custom group from its generators; ``blocks`` optionally lists sizes of invariant
+        coordinate blocks (so ``BlockV(G, i)`` can address each)."""
+        dg = None if discrete is None else _as_generators(discrete, None, "discrete generators")
+        d = None if dg is None or dg.shape[0] == 0 else dg.shape[-1]
+        la = None if lie_algebra is None else _as_generators(lie_algebra, d, "Lie algebra generators")
+        if d is None and la is not None and la.shape[0] > 0:
+            d = la.shape[-1]
+        if d is None:
+            raise ValueError("from_generators needs at least one generator (or use Trivial(n))")
+        dg = _as_generators(dg, d, "discrete generators") if dg is not None else torch.zeros((0, d, d), dtype=_DT)
+        la = _as_generators(la, d, "Lie algebra generators") if la is not None else torch.zeros((0, d, d), dtype=_DT)
+        bl = None
+        if blocks is not None:
+            sizes = [int(b) for b in blocks]
+            if sum(sizes) != d or any(b <= 0 for b in sizes):
+                raise ValueError(f"block sizes {sizes} must be positive and sum to d={d}")
+            offs = np.cumsum([0] + sizes)
+            bl = [(int(offs[i]), int(offs[i + 1])) for i in range(len(sizes))]
+        return cls(name, ("custom", _digest(dg, la), tuple(bl or ())), dg, la, d=d, blocks=bl)
+
+    def _check_blocks(self):
+        lo = 0
+        for a, b in self.blocks:
+            if a != lo or b <= a:
+                raise ValueError(f"blocks {self.blocks} must tile 0..{self.d} contiguously")
+            lo = b
+        if lo != self.d:
+            raise ValueError(f"blocks {self.blocks} must tile 0..{self.d}")
+        if len(self.blocks) > 1:
+            mask = torch.zeros(self.d, self.d, dtype=torch.bool)
+            for a, b in self.blocks:
+                mask[a:b, a:b] = True
+            for gens in (self.discrete_generators, self.lie_algebra):
+                if gens.shape[0] and gens[:, ~mask].abs().max() > 1e-12:
+                    raise ValueError("generators are not block diagonal with respect to the declared blocks")
+
+    # ---- properties ---------------------------------------------------------------------------
+    @property
+    def is_orthogonal(self) -> bool:
+        """All elements are orthogonal matrices (so V* = V)."""
+        if self._orth is None:
+            eye = torch.eye(self.d, dtype=_DT)
+            ok = True
+            if self.discrete_generators.shape[0]:
+                h = self.discrete_generators
+                ok &= bool(((h @ h.transpose(1, 2)) - eye).abs().max() < 1e-10)
+            if self.lie_algebra.shape[0]:
+                a = self.lie_algebra
+                ok &= bool((a + a.transpose(1, 2)).abs().max() < 1e-10)
+            self._orth = ok
+        return self._orth
+
+    @property
+    def is_permutation(self) -> bool:
+        """Finite group of permutation matrices (no Lie algebra)."""
+        if self._perm is None:
+            h = self.discrete_generators
+            ok = self.lie_algebra.shape[0] == 0 or bool(self.lie_algebra.abs().max() == 0)
+            if ok and h.shape[0]:
+                ok = bool(((h == 0) | (h == 1)).all() and (h.sum(1) == 1).all() and (h.sum(2) == 1).all())
+            self._perm = ok
+        return self._perm
+
+    @property
+    def is_signed_permutation(self) -> bool:
+        """Finite group of signed permutation matrices (entries in {0, +-1}, one per row/col)."""
+        h = self.discrete_generators
+        if self.lie_algebra.shape[0] and self.lie_algebra.abs().max() > 0:
+            return False
+        a = h.abs()
+        return bool(((a == 0) | (a == 1)).all() and (a.sum(1) == 1).all() and (a.sum(2) == 1).all())
+
+    @property
+    def factors(self) -> tuple["Group", ...]:
+        return (self,)
+
+    # ---- sampling -----------------------------------------------------------------------------
+    def samples(self, n: int, generator: torch.Generator | int | None = None, scale: float | None = None) -> torch.Tensor:
+        """``n`` random elements (n, d, d) float64: expm of a random Lie algebra combination times a
+        random word in the discrete generators. ``generator`` may be a torch.Generator or a seed."""
+        if isinstance(generator, int):
+            generator = torch.Generator().manual_seed(generator)
+        n = int(n)
+        out = torch.eye(self.d, dtype=_DT).repeat(n, 1, 1)
+        la, dg = self.lie_algebra, self.discrete_generators
+        if la.shape[0]:
+            s = scale if scale is not None else (1.0 if self.is_orthogonal else 0.3)
+            z = torch.randn(n, la.shape[0], generator=generator, dtype=_DT) * s
+            out = torch.linalg.matrix_exp(torch.einsum("nk,kij->nij", z, la))
+        if dg.shape[0]:
+            maxlen = 2 * dg.shape[0] + 8
+            lens = torch.randint(0, maxlen + 1, (n,), generator=generator)
+            idx = torch.randint(0, dg.shape[0], (n, maxlen), generator=generator)
+            for j in range(maxlen):
+                m = (lens > j)
+                if m.any():
+                    out[m] = out[m] @ dg[idx[m, j]]
+        return out
+
+    def sample(self) -> torch.Tensor:
+        """One random element (d, d)."""
+        return self.samples(1)[0]
+
+    # ---- algebra ------------------------------------------------------------------------------
+    def __mul__(self, other: "Group") -> "ProductGroup":
+        if not isinstance(other, Group):
+            return NotImplemented
+        return ProductGroup(*self.factors, *other.factors)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Group) and (self.name, self.params) == (other.name, other.params)
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.params))
+
+    def __repr__(self) -> str:
+        return self.name
+
+    @property
+    def key(self) -> str:
+        """A stable string identifying the group and its generators (for disk cache keys)."""
+        return f"{self.name}|{self.params!r}|{_digest(self.discrete_generators, self.lie_algebra)}"
+
+
+class ProductGroup(Group):
+    """Direct product G1 x G2 x ... acting block-diagonally on R^(d1 + d2 + ...)."""
+
+    def __init__(self, *groups: Group):
+        flat: list[Group] = []
+        for g in groups:
+            if not isinstance(g, Group):
+                raise TypeError(f"ProductGroup factors must be Groups, got {type(g).__name__}")
+            flat.extend(g.factors)
+        if len(flat) < 2:
+            raise ValueError("a product group needs at least two factors")
+        self._factors = tuple(flat)
+        d = sum(g.d for g in flat)
+        offs = np.cumsum([0] + [g.d for g in flat])
+        dgs, las = [], []
+        for i, g in enumerate(flat):
+            a, b = int(offs[i]), int(offs[i + 1])
+            for h in g.discrete_generators:
+                m = torch.eye(d, dtype=_DT)
+                m[a:b, a:b] = h
+                dgs.append(m)
+            for A in g.lie_algebra:
+                m = torch.zeros(d, d, dtype=_DT)
+                m[a:b, a:b] = A
+                las.append(m)
+        blocks = []
+        for i, g in enumerate(flat):
+            blocks.extend((int(offs[i]) + lo, int(offs[i]) + hi) for lo, hi in g.blocks)
+        self.offsets = tuple(int(o) for o in offs)
+        super().__init__(" x ".join(repr(g) for g in flat), tuple((g.name, g.params) for g in flat),
+                         torch.stack(dgs) if dgs else None, torch.stack(las) if las else None, d=d,
+                         blocks=blocks)
+
+    @property
+    def factors(self) -> tuple[Group, ...]:
+        return self._factors
+
+    def factor_range(self, i: int) -> tuple[int, int]:
+        """Coordinates (lo, hi) of factor i's base space."""
+        if not 0 <= i < len(self._factors):
+            raise ValueError(f"factor {i} out of range for {self!r}")
+        return self.offsets[i], self.offsets[i + 1]
+
+    def __repr__(self) -> str:
+        return "(" + self.name + ")"
+
+
+# ---- families ---------------------------------------------------------------------------------
+def _check_n(n, lo=1):
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < lo:
+        raise ValueError(f"group size must be an integer >= {lo}, got {n!r}")
+    return int(n)
+
+
+def _so_algebra(n: int) -> torch.Tensor:
+    gens = []
+    for i, j in itertools.combinations(range(n), 2):
+        A = torch.zeros(n, n, dtype=_DT)
+        A[i, j], A[j, i] = 1.0, -1.0
+        gens.append(A)
+    return torch.stack(gens) if gens else torch.zeros((0, n, n), dtype=_DT)
+
+
+def SO(n: int) -> Group:
+    """Special orthogonal group SO(n) on R^n."""
+    n = _check_n(n)
+    return Group(f"SO({n})", ("SO", n), None, _so_algebra(n), d=n)
+
+
+def O(n: int) -> Group:
+    """Orthogonal group O(n) on R^n (SO(n) plus the reflection x0 -> -x0)."""
+    n = _check_n(n)
+    R = torch.eye(n, dtype=_DT)
+    R[0, 0] = -1
+    return Group(f"O({n})", ("O", n), R[None], _so_algebra(n), d=n)
+
+
+def GL(n: int) -> Group:
+    """General linear group GL(n) (identity component plus a reflection)."""
+    n = _check_n(n)
+    la = torch.zeros(n * n, n, n, dtype=_DT)
+    for k in range(n * n):
+        la[k, k // n, k % n] = 1.0
+    R = torch.eye(n, dtype=_DT)
+    R[0, 0] = -1
+    return Group(f"GL({n})", ("GL", n), R[None], la, d=n)
+
+
+def SL(n: int) -> Group:
+    """Special linear group SL(n) (traceless Lie algebra)."""
+    n = _check_n(n, 2)
+    gens = []
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                A = torch.zeros(n, n, dtype=_DT)
+                A[i, j] = 1.0
+                gens.append(A)
+    for i in range(n - 1):
+        A = torch.zeros(n, n, dtype=_DT)
+        A[i, i], A[n - 1, n - 1] = 1.0, -1.0
+        gens.append(A)
+    return Group(f"SL({n})", ("SL", n), None, torch.stack(gens), d=n)
+
+
+def Trivial(n: int) -> Group:
+    """The trivial group acting on R^n."""
+    n = _check_n(n)
+    return Group(f"Trivial({n})", ("Trivial", n), None, None, d=n)
+
+
+def Z(n: int) -> Group:
+    """Cyclic group Z_n acting on R^n by cyclic shifts."""
+    n = _check_n(n)
+    return Group(f"Z({n})", ("Z", n), torch.roll(torch.eye(n, dtype=_DT), 1, dims=0)[None], None, d=n)
+
+
+def S(n: int) -> Group:
+    """Symmetric group S_n acting on R^n by permutations (generated by transpositions (0 i))."""
+    n = _check_n(n)
+    gens = []
+    for i in range(1, n):
+        P = torch.eye(n, dtype=_DT)
+        P[[0, i]] = P[[i, 0]]
+        gens.append(P)
+    return Group(f"S({n})", ("S", n), torch.stack(gens) if gens else None, None, d=n)
+
+
+def D(k: int) -> Group:
+    """Dihedral group of order 2k acting on R^2 (rotation by 2 pi / k and the reflection x -> -x)."""
+    k = _check_n(k)
+    th = 2 * np.pi / k
+    R = torch.tensor([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]], dtype=_DT)
+    if k == 4:  # exact entries
+        R = torch.tensor([[0.0, -1.0], [1.0, 0.0]], dtype=_DT)
+    elif k == 2:
+        R = -torch.eye(2, dtype=_DT)
+    elif k == 1:
+        R = torch.eye(2, dtype=_DT)
+    M = torch.tensor([[-1.0, 0.0], [0.0, 1.0]], dtype=_DT)
+    return Group(f"D({k})", ("D", k), torch.stack([R, M]), None, d=2)
+
+
+def Reflection(n: int = 1, axes: Iterable[int] = (0,), name: str | None = None) -> Group:
+    """Z2 acting on R^n by negating the given coordinates (e.g. a mirror; pseudoscalars flip sign)."""
+    n = _check_n(n)
+    R = torch.eye(n, dtype=_DT)
+    axes = tuple(int(a) for a in axes)
+    for a in axes:
+        R[a, a] = -1.0
+    return Group(name or f"Reflection({n},{list(axes)})", ("Reflection", n, axes), R[None], None, d=n)
+
+
+def _lorentz_algebra() -> torch.Tensor:
+    la = torch.zeros(6, 4, 4, dtype=_DT)
+    for i in range(3):  # boosts
+        la[i, 1 + i, 0] = la[i, 0, 1 + i] = 1.0
+    for k, (i, j) in enumerate([(1, 2), (2, 3), (3, 1)]):  # rotations
+        la[3 + k, i, j], la[3 + k, j, i] = 1.0, -1.0
+    return la
+
+
+def O13() -> Group:
+    """Full Lorentz group O(1,3) on R^4, metric diag(-1,1,1,1): boosts, rotations, parity, time reversal."""
+    P = torch.eye(4, dtype=_DT)
+    P[1:, 1:] *= -1
+    Tr = torch.eye(4, dtype=_DT)
+    Tr[0, 0] = -1
+    return Group("O(1,3)", ("O13",), torch.stack([P, Tr]), _lorentz_algebra(), d=4)
+
+
+def SO13p() -> Group:
+    """Proper orthochronous Lorentz group SO+(1,3) on R^4."""
+    return Group("SO+(1,3)", ("SO13p",), None, _lorentz_algebra(), d=4)
+
+
+def SO13() -> Group:
+    """Proper Lorentz group SO(1,3) on R^4 (SO+(1,3) and -I)."""
+    return Group("SO(1,3)", ("SO13",), -torch.eye(4, dtype=_DT)[None], _lorentz_algebra(), d=4)
+
+
+Lorentz = O13
+
+
+def Embed(G: Group, d: int, slice_: slice | Sequence[int] | int) -> Group:
+    """G acting on the coordinates ``slice_`` of R^d (identity on the others)."""
+    if not isinstance(G, Group):
+        raise TypeError(f"Embed needs a Group, got {type(G).__name__}")
+    d = _check_n(d)
+    if isinstance(slice_, int):
+        slice_ = slice(slice_)
+    idx = list(range(d))[slice_] if isinstance(slice_, slice) else [int(i) for i in slice_]
+    if len(idx) != G.d or len(set(idx)) != len(idx) or any(not 0 <= i < d for i in idx):
+        raise ValueError(f"slice {slice_} of R^{d} must pick {G.d} distinct coordinates")
+    ix = torch.tensor(idx)
+    dg = torch.eye(d, dtype=_DT).repeat(G.discrete_generators.shape[0], 1, 1)
+    dg[:, ix[:, None], ix[None, :]] = G.discrete_generators
+    la = torch.zeros(G.lie_algebra.shape[0], d, d, dtype=_DT)
+    la[:, ix[:, None], ix[None, :]] = G.lie_algebra
+    return Group(f"{G!r}eR{d}" if idx == list(range(G.d)) else f"Embed({G!r},{d},{idx})",
+                 ("Embed", G.name, G.params, d, tuple(idx)), dg, la, d=d)
+
+
+def SO2eR3() -> Group:
+    """SO(2) rotations about the z axis acting on R^3."""
+    return Embed(SO(2), 3, slice(2))
+
+
+def O2eR3() -> Group:
+    """O(2) (rotations about z and the reflection x -> -x) acting on R^3."""
+    return Embed(O(2), 3, slice(2))
