@@ -1,0 +1,25 @@
+"""Neural networks of the RPP paper: EMLP, RPP-EMLP, the MLP baseline, RPP convolutions.
+
+>>> from rpp.nn import MLP, EMLP, RPPEMLP, EquivariantLinear, RPPLinear, BiLinear
+>>> from rpp.nn import GatedNonlinearity, RPPConv, equivariance_error
+"""
+
+from .basis import HomBasis
+from .bilinear import BiLinear
+from .conv import ConvNet, RPPConv, RPPConvNet
+from .diagnostics import equivariance_error, layer_report, off_equivariant_fraction
+from .emlp import EMLP, EMLPH, RPPEMLP, RPPEMLPH, EMLPBlock, hidden_reps
+from .gated import GatedNonlinearity, RPPGatedNonlinearity, gate_indices, gated, swish
+from .hamiltonian import hamiltonian_dynamics
+from .linear import EquivariantLinear, RPPLinear
+from .mlp import MLP, MLPH, Swish
+from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_penalty, prior_var_from_wd,
+                     wd_from_prior_var)
+
+__all__ = [
+    "HomBasis", "BiLinear", "ConvNet", "RPPConv", "RPPConvNet", "equivariance_error", "layer_report",
+    "off_equivariant_fraction", "EMLP", "EMLPH", "RPPEMLP", "RPPEMLPH", "EMLPBlock", "hidden_reps",
+    "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
+    "EquivariantLinear", "RPPLinear", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",
+    "DEFAULT_EQUIV_PRIOR_VAR", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var",
+]

@@ -1,0 +1,112 @@
+"""How equivariant is a model? Output equivariance error and per-layer off-subspace weight."""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping
+
+import torch
+from torch import nn
+
+from .basis import HomBasis, bind_rep
+from .gated import RPPGatedNonlinearity
+from .linear import EquivariantLinear, RPPLinear
+
+__all__ = ["equivariance_error", "off_equivariant_fraction", "layer_report"]
+
+
+def _rms(t: torch.Tensor) -> torch.Tensor:
+    return t.pow(2).mean().sqrt()
+
+
+@torch.no_grad()
+def equivariance_error(model: Callable[[torch.Tensor], torch.Tensor], rep_in: Any, rep_out: Any, group: Any,
+                       x: torch.Tensor, n_samples: int = 8, generator: int | torch.Generator | None = 0) -> float:
+    r"""Relative equivariance error of ``model`` on inputs ``x``, averaged over sampled ``g``.
+
+    For each of ``n_samples`` group elements (``group.samples``; fixed seed by default)
+    ``err(g) = rms(f(rho_in(g) x) - rho_out(g) f(x)) / (rms(f(rho_in(g) x)) + rms(rho_out(g) f(x)))``
+    -- the original code's ``rel_err`` -- and the mean over ``g`` is returned. 0 for an equivariant
+    model (up to round-off), at most 1.
+
+    Args:
+        model: any callable ``(batch, rep_in.size()) -> (batch, rep_out.size())`` (a scalar output
+            of shape ``(batch,)`` is accepted).
+        rep_in, rep_out: representations (unbound ones are bound to ``group``).
+        group: the group to sample from.
+        x: inputs ``(batch, rep_in.size())``.
+        n_samples: number of group elements.
+        generator: seed or ``torch.Generator`` for the samples.
+
+    Examples::
+
+        >>> err = equivariance_error(model, rep_in, rep_out, O(3), x)   # doctest: +SKIP
+    """
+    rep_in, rep_out = bind_rep(rep_in, group), bind_rep(rep_out, group)
+    gs = group.samples(n_samples, generator=generator)
+    rin = rep_in.rho(gs).to(device=x.device, dtype=x.dtype)
+    rout = rep_out.rho(gs).to(device=x.device, dtype=x.dtype)
+    y = model(x).reshape(x.shape[0], -1)
+    errs = []
+    for ri, ro in zip(rin, rout):
+        y1 = model(x @ ri.T).reshape(x.shape[0], -1)
+        y2 = y @ ro.T
+        errs.append(float(_rms(y1 - y2) / (_rms(y1) + _rms(y2)).clamp_min(torch.finfo(x.dtype).tiny)))
+    return sum(errs) / len(errs)
+
+
+def off_equivariant_fraction(weight: torch.Tensor, rep_in: Any = None, rep_out: Any = None,
+                             basis: HomBasis | None = None) -> float:
+    r"""``|W - P W|_F / |W|_F``: the fraction of a weight's norm outside ``Hom_G(rep_in, rep_out)``.
+
+    ``P`` is the orthogonal projection onto the equivariant maps (from the block basis of
+    :func:`rpp.reps.hom_blocks`; pass ``basis`` to reuse one). Works for any ``(out, in)`` matrix,
+    e.g. the weight of a plain :class:`torch.nn.Linear` between representation spaces.
+    """
+    if basis is None:
+        basis = HomBasis(rep_out, rep_in, dtype=torch.float64)
+    w = weight.detach().to(torch.float64).cpu()
+    basis = _float64_basis(basis)
+    pw = basis.projector(w)
+    norm = w.norm()
+    return 0.0 if float(norm) == 0.0 else float((w - pw).norm() / norm)
+
+
+@torch.no_grad()
+def layer_report(model: nn.Module, linear_reps: Mapping[str, tuple[Any, Any]] | None = None) -> list[dict]:
+    r"""Per-layer equivariance diagnostics.
+
+    Rows (dicts with ``name``, ``kind``, ``off_fraction`` and, where defined, ``free_rms``):
+
+    - :class:`RPPLinear`: ``off_fraction = |(A+B) - P(A+B)| / |A+B|`` (``P`` the projection onto
+      the layer's equivariant subspace); ``free_rms`` = rms of ``B``.
+    - :class:`EquivariantLinear`: ``off_fraction`` (0 up to round-off, a check).
+    - :class:`RPPGatedNonlinearity`: ``free_rms`` = rms of the free swish gains (0: equivariant).
+    - :class:`torch.nn.Linear` layers named in ``linear_reps`` (``name -> (rep_in, rep_out)``):
+      ``off_fraction`` of their weight.
+    """
+    rows = []
+    linear_reps = dict(linear_reps or {})
+    for name, m in model.named_modules():
+        if isinstance(m, EquivariantLinear):
+            hb = m.weight_basis
+            w = m.weight().detach().double()
+            row = {"name": name, "kind": type(m).__name__,
+                   "off_fraction": off_equivariant_fraction(w, basis=_float64_basis(hb))}
+            if isinstance(m, RPPLinear):
+                row["free_rms"] = float(_rms(m.weight_basic))
+            rows.append(row)
+        elif isinstance(m, RPPGatedNonlinearity):
+            rows.append({"name": name, "kind": type(m).__name__, "off_fraction": float("nan"),
+                         "free_rms": float(_rms(m.weight_basic))})
+        elif isinstance(m, nn.Linear) and name in linear_reps:
+            rin, rout = linear_reps[name]
+            rows.append({"name": name, "kind": "Linear",
+                         "off_fraction": off_equivariant_fraction(m.weight, rin, rout)})
+    return rows
+
+
+def _float64_basis(hb: HomBasis) -> HomBasis:
+    if hb.basis_dtype_device() == (torch.float64, torch.device("cpu")):
+        return hb
+    import copy
+    return copy.deepcopy(hb).to(device="cpu", dtype=torch.float64)

@@ -1,0 +1,239 @@
+"""EMLP (Finzi, Welling, Wilson 2021) and its residual-pathway version RPP-EMLP (Finzi et al. 2021)."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+from torch import nn
+
+from .basis import bind_rep
+from .bilinear import BiLinear
+from .gated import GatedNonlinearity, RPPGatedNonlinearity, gated
+from .hamiltonian import hamiltonian_dynamics
+from .linear import EquivariantLinear, RPPLinear
+from .priors import DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_penalty
+
+__all__ = ["EMLPBlock", "EMLP", "RPPEMLP", "EMLPH", "RPPEMLPH", "hidden_reps"]
+
+
+def hidden_reps(ch: int | Any | Sequence[int | Any], group: Any, num_layers: int) -> list[Any]:
+    """Hidden representations: ``int`` -> ``uniform_rep(ch, group)`` for every layer, a rep -> that
+    rep for every layer, a sequence -> one entry (int or rep) per layer (``num_layers`` ignored).
+
+    For groups acting on R^1 (e.g. a mirror acting by -1) tensor powers of V repeat V and Scalar, so
+    the allocation is capped at rank 1 (half scalars, half V) instead of ranks 0..ch-1.
+    """
+    from rpp.reps import uniform_rep
+
+    max_rank = 1 if getattr(group, "d", None) == 1 else None
+
+    def one(c: Any) -> Any:
+        return uniform_rep(int(c), group, max_rank=max_rank) if isinstance(c, int) else bind_rep(c, group)
+
+    if isinstance(ch, (list, tuple)):
+        return [one(c) for c in ch]
+    return [one(ch)] * num_layers
+
+
+class EMLPBlock(nn.Module):
+    r"""EMLP block: equivariant linear to ``gated(rep_out)``, bilinear (added), gated nonlinearity.
+
+    ``y = act(lin + bilinear(lin))`` with ``lin = linear(x)`` (emlp's ``EMLPBlock``). With
+    ``rpp=True`` the linear layer is an :class:`RPPLinear` and the nonlinearity an
+    :class:`RPPGatedNonlinearity`; the bilinear layer stays equivariant (as the original
+    ``MixedEMLPBlock``).
+
+    Args:
+        rep_in, rep_out: input and output representations.
+        group: the symmetry group.
+        rpp: use residual pathway layers.
+        equiv_prior_var, basic_prior_var: prior variances of the RPP layers (``equiv_prior_var``
+            also applies to the equivariant coefficients of a non-RPP block; ``None``: flat).
+        bilinear_rank: rank of the bilinear layer's paths (:class:`BiLinear`; ``None``: emlp's
+            full family, ~3x its cost).
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*, rep_out.size())``
+    """
+
+    def __init__(self, rep_in: Any, rep_out: Any, group: Any, rpp: bool = False,
+                 equiv_prior_var: float | None = None, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 bilinear_rank: int | None = 1,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__()
+        factory = {"device": device, "dtype": dtype}
+        grep = gated(rep_out)
+        if rpp:
+            self.linear: EquivariantLinear = RPPLinear(rep_in, grep, equiv_prior_var=equiv_prior_var,
+                                                       basic_prior_var=basic_prior_var, **factory)
+            self.nonlinearity: GatedNonlinearity = RPPGatedNonlinearity(rep_out, basic_prior_var, **factory)
+        else:
+            self.linear = EquivariantLinear(rep_in, grep, prior_var=equiv_prior_var, **factory)
+            self.nonlinearity = GatedNonlinearity(rep_out)
+        self.bilinear = BiLinear(grep, grep, group, rank=bilinear_rank, **factory)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lin = self.linear(x)
+        return self.nonlinearity(lin + self.bilinear(lin))
+
+
+class EMLP(nn.Module):
+    r"""Equivariant MLP: ``num_layers`` :class:`EMLPBlock`\ s and an equivariant linear head.
+
+    Args:
+        rep_in: input representation (or a rep still to be called with ``group``).
+        rep_out: output representation.
+        group: the symmetry group.
+        ch: hidden channels: an int (spread over tensor ranks by ``rpp.reps.uniform_rep``), a rep,
+            or a list of either, one per layer.
+        num_layers: number of hidden blocks.
+        equiv_prior_var: prior variance of the equivariant coefficients for
+            :meth:`prior_penalty` (``None``: flat prior, penalty 0).
+        basic_prior_var: unused by EMLP (the free-path prior of :class:`RPPEMLP`).
+        bilinear_rank: rank of the bilinear layers (see :class:`BiLinear`; ``None``: emlp's family).
+        device, dtype: where and in which precision to build the parameters.
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*, rep_out.size())``
+
+    Examples::
+
+        >>> G = O(3)                                                 # doctest: +SKIP
+        >>> model = EMLP(5 * Scalar + 5 * V, V ** 2, G, ch=384, num_layers=3)
+        >>> model(torch.randn(500, 20)).shape
+        torch.Size([500, 9])
+    """
+
+    _rpp = False
+
+    def __init__(self, rep_in: Any, rep_out: Any, group: Any, ch: Any = 384, num_layers: int = 3,
+                 equiv_prior_var: float | None = None, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 bilinear_rank: int | None = 1,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__()
+        self.rep_in, self.rep_out, self.G = bind_rep(rep_in, group), bind_rep(rep_out, group), group
+        self.equiv_prior_var, self.basic_prior_var = equiv_prior_var, basic_prior_var
+        reps = [self.rep_in] + hidden_reps(ch, group, num_layers)
+        kw = {"equiv_prior_var": equiv_prior_var, "device": device, "dtype": dtype}
+        blocks: list[nn.Module] = [EMLPBlock(a, b, group, rpp=self._rpp, basic_prior_var=basic_prior_var,
+                                             bilinear_rank=bilinear_rank, **kw)
+                                   for a, b in zip(reps, reps[1:])]
+        if self._rpp:
+            head: nn.Module = RPPLinear(reps[-1], self.rep_out, equiv_prior_var=equiv_prior_var,
+                                        basic_prior_var=basic_prior_var, device=device, dtype=dtype)
+        else:
+            head = EquivariantLinear(reps[-1], self.rep_out, prior_var=equiv_prior_var, device=device, dtype=dtype)
+        self.network = nn.Sequential(*blocks, head)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.network(x)
+
+    def prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """Negative log prior up to a constant (see :mod:`rpp.nn.priors` for what is included)."""
+        return prior_penalty(self, include_bias=include_bias)
+
+    def reset_parameters(self) -> None:
+        for m in self.modules():
+            if m is not self and hasattr(m, "reset_parameters"):
+                m.reset_parameters()
+
+    def extra_repr(self) -> str:
+        return f"in={int(self.rep_in.size())}, out={int(self.rep_out.size())}"
+
+
+class RPPEMLP(EMLP):
+    r"""Residual pathway prior EMLP (the original ``MixedEMLP``).
+
+    Every linear layer is ``A + B`` (:class:`RPPLinear`), every gated nonlinearity has a free swish
+    path (:class:`RPPGatedNonlinearity`), bilinear layers stay equivariant. With the free parts at
+    zero it computes exactly the :class:`EMLP` function. Train with
+    ``loss = mse + model.prior_penalty() / n_train``.
+
+    Args:
+        rep_in, rep_out, group, ch, num_layers, bilinear_rank, device, dtype: as :class:`EMLP`.
+        equiv_prior_var: ``s_eq^2`` (default 1e6).
+        basic_prior_var: ``s_basic^2`` (default 3).
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*, rep_out.size())``
+
+    Examples::
+
+        >>> model = RPPEMLP(rep_in, rep_out, group, ch=384, num_layers=3,   # doctest: +SKIP
+        ...                 equiv_prior_var=1e6, basic_prior_var=3.0)
+        >>> loss = mse(model(x), y) + model.prior_penalty() / n_train
+    """
+
+    _rpp = True
+
+    def __init__(self, rep_in: Any, rep_out: Any, group: Any, ch: Any = 384, num_layers: int = 3,
+                 equiv_prior_var: float = DEFAULT_EQUIV_PRIOR_VAR, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 bilinear_rank: int | None = 1,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__(rep_in, rep_out, group, ch, num_layers, equiv_prior_var=equiv_prior_var,
+                         basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank, device=device, dtype=dtype)
+
+    def free_parameters(self) -> list[nn.Parameter]:
+        """The non-equivariant parameters (free weights, free biases, free nonlinearity gains)."""
+        return [p for n, p in self.named_parameters() if n.endswith(("weight_basic", "bias_basic"))]
+
+    @torch.no_grad()
+    def zero_free_(self) -> "RPPEMLP":
+        """Set the free pathway to 0 (the model then computes an EMLP function)."""
+        for p in self.free_parameters():
+            p.zero_()
+        return self
+
+
+class _HamiltonianMixin:
+    """``forward(z)`` is the energy ``H(z)`` of shape ``(*,)``; :meth:`dynamics` is ``J grad H``."""
+
+    def H(self, z: torch.Tensor) -> torch.Tensor:
+        return self.network(z).sum(-1)  # type: ignore[attr-defined]
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.H(z)
+
+    def dynamics(self, z: torch.Tensor, create_graph: bool | None = None) -> torch.Tensor:
+        """Hamiltonian vector field ``dz/dt = J grad H(z)`` for ``z = (q, p)`` of shape ``(*, 2n)``."""
+        return hamiltonian_dynamics(self.H, z, create_graph=create_graph)
+
+
+class EMLPH(_HamiltonianMixin, EMLP):
+    r"""EMLP with a scalar (Hamiltonian) head, for HNNs (emlp's ``EMLPH``).
+
+    Same arguments as :class:`EMLP`; ``rep_out`` defaults to the scalar rep.
+
+    Shape:
+        - Input: ``(*, rep_in.size())`` (``z = (q, p)``)
+        - Output: ``(*,)`` energies; :meth:`dynamics` returns ``(*, rep_in.size())``
+    """
+
+    def __init__(self, rep_in: Any, rep_out: Any = None, group: Any = None, ch: Any = 384,
+                 num_layers: int = 3, **kw: Any) -> None:
+        if rep_out is None:
+            from rpp.reps import Scalar
+            rep_out = Scalar
+        super().__init__(rep_in, rep_out, group, ch, num_layers, **kw)
+
+
+class RPPEMLPH(_HamiltonianMixin, RPPEMLP):
+    r"""RPP-EMLP with a scalar (Hamiltonian) head (the original ``MixedEMLPH``).
+
+    Same arguments as :class:`RPPEMLP`; ``rep_out`` defaults to the scalar rep.
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*,)``
+    """
+
+    def __init__(self, rep_in: Any, rep_out: Any = None, group: Any = None, ch: Any = 384,
+                 num_layers: int = 3, **kw: Any) -> None:
+        if rep_out is None:
+            from rpp.reps import Scalar
+            rep_out = Scalar
+        super().__init__(rep_in, rep_out, group, ch, num_layers, **kw)

@@ -1,0 +1,135 @@
+"""Gated nonlinearities (emlp's ``GatedNonlinearity``) and their residual-pathway version."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from .priors import DEFAULT_BASIC_PRIOR_VAR, RPP_INIT_SCALE, gaussian_penalty
+
+__all__ = ["swish", "gated", "gate_indices", "num_gates", "GatedNonlinearity", "RPPGatedNonlinearity"]
+
+
+def swish(x: torch.Tensor) -> torch.Tensor:
+    """``x * sigmoid(x)`` (SiLU)."""
+    return torch.nn.functional.silu(x)
+
+
+def _components(rep: Any) -> list[tuple[Any, torch.Tensor]]:
+    return [(atom, torch.as_tensor(idx, dtype=torch.long)) for atom, idx in rep.component_indices()]
+
+
+def _is_scalar(atom: Any) -> bool:
+    return bool(getattr(atom, "is_scalar", False))
+
+
+def num_gates(rep: Any) -> int:
+    """Number of non-scalar components of ``rep`` (one gate scalar each)."""
+    return sum(1 for atom, _ in _components(rep) if not _is_scalar(atom))
+
+
+def gated(rep: Any) -> Any:
+    """One scalar gate per non-scalar component of ``rep``, followed by ``rep``: the input layout
+    of a :class:`GatedNonlinearity` (``num_gates(rep)`` gates in component order, then the values).
+
+    (emlp puts the gates last; putting them first keeps all scalars of a layer contiguous when
+    ``rep`` starts with its scalars, as ``uniform_rep`` does, which saves copies in every layer.)
+    """
+    n = num_gates(rep)
+    if n == 0:
+        return rep
+    from rpp.reps import Scalar
+
+    scalar = Scalar(rep.G) if getattr(rep, "G", None) is not None else Scalar
+    out = n * scalar + rep
+    if int(out.size()) != int(rep.size()) + n:
+        raise ValueError("n*Scalar + rep is not a concatenation; gated layouts need one")
+    return out
+
+
+def gate_indices(rep: Any) -> torch.Tensor:
+    """For each coordinate of ``rep``, the coordinate of ``gated(rep)`` whose sigmoid gates it.
+
+    Scalars gate themselves (so the gated nonlinearity is swish on scalars); the ``j``-th
+    non-scalar component (in ``rep.component_indices()`` order) is gated by coordinate ``j``.
+    """
+    n = num_gates(rep)
+    idx = torch.arange(int(rep.size())) + n
+    j = 0
+    for atom, pos in _components(rep):
+        if not _is_scalar(atom):
+            idx[pos] = j
+            j += 1
+    return idx
+
+
+class GatedNonlinearity(nn.Module):
+    r"""``sigmoid(gate) * value`` per component: swish on scalars, scalar-gated otherwise.
+
+    Args:
+        rep: the representation of the output (the input is ``gated(rep)``: one gate scalar per
+            non-scalar component, followed by ``rep``).
+
+    Shape:
+        - Input: ``(*, gated(rep).size())``
+        - Output: ``(*, rep.size())``
+
+    Examples::
+
+        >>> act = GatedNonlinearity(uniform_rep(64, O(3)))      # doctest: +SKIP
+        >>> act(torch.randn(10, gated(act.rep).size())).shape
+    """
+
+    def __init__(self, rep: Any) -> None:
+        super().__init__()
+        self.rep = rep
+        self.size = int(rep.size())
+        self.num_gates = num_gates(rep)
+        self.register_buffer("gates", gate_indices(rep), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(x.index_select(-1, self.gates)) * x[..., self.num_gates:]
+
+    def extra_repr(self) -> str:
+        return f"size={self.size}, gates={self.num_gates}"
+
+
+class RPPGatedNonlinearity(GatedNonlinearity):
+    r"""Gated nonlinearity plus a free path: ``sigmoid(gate) * x + g * swish(x)``.
+
+    ``swish`` acts elementwise on every coordinate of the (non-gate) input, which is not
+    equivariant for non-scalar components; the per-coordinate gains ``g`` (``weight_basic``,
+    initialised at ``1e-3`` as in the original ``RPPGatedNonlinearity``) carry the prior
+    ``N(0, basic_prior_var)``. With ``g = 0`` this is exactly :class:`GatedNonlinearity`.
+
+    Args:
+        rep: output representation (the input is ``gated(rep)``).
+        basic_prior_var: ``s_basic^2`` for ``g``.
+
+    Shape:
+        - Input: ``(*, gated(rep).size())``
+        - Output: ``(*, rep.size())``
+    """
+
+    def __init__(self, rep: Any, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__(rep)
+        self.basic_prior_var = basic_prior_var
+        self.weight_basic = nn.Parameter(torch.empty(self.size, device=device, dtype=dtype or torch.get_default_dtype()))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        with torch.no_grad():
+            self.weight_basic.fill_(RPP_INIT_SCALE)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        v = x[..., self.num_gates:]
+        return torch.addcmul(torch.sigmoid(x.index_select(-1, self.gates)) * v, self.weight_basic, swish(v))
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        return gaussian_penalty([self.weight_basic], self.basic_prior_var)
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + f", basic_prior_var={self.basic_prior_var}"

@@ -1,0 +1,180 @@
+"""Equivariant linear layers and their residual-pathway (RPP) version ``W = A + B``."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .basis import HomBasis
+from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_SCALE,
+                     gaussian_penalty)
+
+__all__ = ["EquivariantLinear", "RPPLinear"]
+
+
+class EquivariantLinear(nn.Module):
+    r"""Linear map ``y = A x + b`` with ``A`` in ``Hom_G(rep_in, rep_out)`` and ``b`` G-invariant.
+
+    ``A`` is parameterised by its coefficients in an orthonormal block basis (``weight_coeffs``,
+    one tensor ``(m_out, m_in, k)`` per block of :func:`rpp.reps.hom_blocks`), ``b`` likewise
+    (``bias_coeffs``). ``A`` is assembled per forward from the blocks (no dense basis). The
+    initialisation is emlp's: an orthogonal matrix projected onto the equivariant subspace, and a
+    ``U(0, 1)/sqrt(out)`` bias projected onto the invariants. Unlike :class:`torch.nn.Linear`,
+    :meth:`weight` and :meth:`bias` are methods (the dense matrices are derived, not stored).
+
+    Args:
+        rep_in: input representation.
+        rep_out: output representation.
+        bias: learn an equivariant bias.
+        prior_var: variance ``s_eq^2`` of the Gaussian prior on the coefficients used by
+            :meth:`_prior_penalty`; ``None`` is a flat prior (no penalty).
+        device, dtype: as for :class:`torch.nn.Linear`.
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*, rep_out.size())``
+
+    Examples::
+
+        >>> layer = EquivariantLinear(5 * Scalar + 5 * V, V ** 2)     # doctest: +SKIP
+        >>> layer(torch.randn(8, 20)).shape
+        torch.Size([8, 9])
+    """
+
+    def __init__(self, rep_in: Any, rep_out: Any, bias: bool = True, prior_var: float | None = None,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__()
+        factory = {"device": device, "dtype": dtype or torch.get_default_dtype()}
+        self.rep_in, self.rep_out = rep_in, rep_out
+        self.in_features, self.out_features = int(rep_in.size()), int(rep_out.size())
+        self.prior_var = prior_var
+        self.weight_basis = HomBasis(rep_out, rep_in, **factory)
+        self.weight_coeffs = nn.ParameterList(
+            [nn.Parameter(torch.empty(s, **factory)) for s in self.weight_basis.coeff_shapes])
+        if bias:
+            self.bias_basis = HomBasis(rep_out, None, **factory)
+            self.bias_coeffs = nn.ParameterList(
+                [nn.Parameter(torch.empty(s, **factory)) for s in self.bias_basis.coeff_shapes])
+        else:
+            self.bias_basis = None
+            self.bias_coeffs = nn.ParameterList()
+        EquivariantLinear.reset_parameters(self)
+
+    def reset_parameters(self) -> None:
+        """Projected orthogonal weight and projected ``U(0,1)/sqrt(out)`` bias (as emlp)."""
+        with torch.no_grad():
+            if len(self.weight_coeffs):
+                ref = self.weight_coeffs[0]
+                raw = torch.empty(self.out_features, self.in_features, dtype=ref.dtype, device=ref.device)
+                nn.init.orthogonal_(raw)
+                for p, c in zip(self.weight_coeffs, self.weight_basis.project(raw)):
+                    p.copy_(c)
+            if self.bias_basis is not None and len(self.bias_coeffs):
+                ref = self.bias_coeffs[0]
+                raw = torch.rand(self.out_features, dtype=ref.dtype, device=ref.device) / math.sqrt(self.out_features)
+                for p, c in zip(self.bias_coeffs, self.bias_basis.project(raw)):
+                    p.copy_(c)
+
+    def equivariant_weight(self) -> torch.Tensor:
+        """The equivariant weight ``A`` as a dense ``(out, in)`` matrix."""
+        return self.weight_basis.assemble(list(self.weight_coeffs))
+
+    def equivariant_bias(self) -> torch.Tensor | None:
+        """The invariant bias ``b`` ``(out,)``, or ``None`` without bias."""
+        if self.bias_basis is None:
+            return None
+        return self.bias_basis.assemble(list(self.bias_coeffs))
+
+    def weight(self) -> torch.Tensor:  # noqa: D401 - a method so that it is always current
+        """The effective weight used in forward, ``(out, in)``."""
+        return self.equivariant_weight()
+
+    def bias(self) -> torch.Tensor | None:
+        """The effective bias used in forward, ``(out,)`` or ``None``."""
+        return self.equivariant_bias()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.linear(x, self.weight(), self.bias())
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        params = list(self.weight_coeffs) + (list(self.bias_coeffs) if include_bias else [])
+        return gaussian_penalty(params, self.prior_var)
+
+    def extra_repr(self) -> str:
+        return (f"in_features={self.in_features}, out_features={self.out_features}, "
+                f"bias={self.bias_basis is not None}, equivariant_dim={self.weight_basis.dim}, "
+                f"prior_var={self.prior_var}")
+
+
+class RPPLinear(EquivariantLinear):
+    r"""Residual pathway linear layer ``y = (A + B) x + b + b_basic``.
+
+    ``A``/``b`` are an :class:`EquivariantLinear`; ``B`` (``weight_basic``, ``(out, in)``) and
+    ``b_basic`` (``bias_basic``) are unconstrained. Priors: ``N(0, equiv_prior_var)`` on the
+    coefficients of ``A``, ``N(0, basic_prior_var)`` on ``B`` (see :mod:`rpp.nn.priors`). ``B``
+    starts at ``1e-3`` times an orthogonal matrix and ``b_basic`` at 0 (the original code's
+    ``RPP_SCALE``), so a fresh layer is nearly equivariant.
+
+    Args:
+        rep_in: input representation.
+        rep_out: output representation.
+        bias: learn the biases ``b`` and ``b_basic``.
+        equiv_prior_var: ``s_eq^2``.
+        basic_prior_var: ``s_basic^2``.
+        device, dtype: as for :class:`torch.nn.Linear`.
+
+    Shape:
+        - Input: ``(*, rep_in.size())``
+        - Output: ``(*, rep_out.size())``
+
+    Examples::
+
+        >>> layer = RPPLinear(4 * V, 2 * V + Scalar, basic_prior_var=3.0)   # doctest: +SKIP
+        >>> loss = layer(x).pow(2).mean() + layer._prior_penalty() / n_train
+    """
+
+    def __init__(self, rep_in: Any, rep_out: Any, bias: bool = True,
+                 equiv_prior_var: float = DEFAULT_EQUIV_PRIOR_VAR,
+                 basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        super().__init__(rep_in, rep_out, bias=bias, prior_var=equiv_prior_var, device=device, dtype=dtype)
+        factory = {"device": device, "dtype": dtype or torch.get_default_dtype()}
+        self.basic_prior_var = basic_prior_var
+        self.weight_basic = nn.Parameter(torch.empty(self.out_features, self.in_features, **factory))
+        self.bias_basic = nn.Parameter(torch.empty(self.out_features, **factory)) if bias else None
+        self._reset_basic()
+
+    @property
+    def equiv_prior_var(self) -> float | None:
+        return self.prior_var
+
+    def _reset_basic(self) -> None:
+        with torch.no_grad():
+            nn.init.orthogonal_(self.weight_basic)
+            self.weight_basic.mul_(RPP_INIT_SCALE)
+            if self.bias_basic is not None:
+                self.bias_basic.zero_()
+
+    def reset_parameters(self) -> None:
+        super().reset_parameters()
+        self._reset_basic()
+
+    def weight(self) -> torch.Tensor:
+        return self.equivariant_weight() + self.weight_basic
+
+    def bias(self) -> torch.Tensor | None:
+        b = self.equivariant_bias()
+        return None if b is None else b + self.bias_basic
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        basic = [self.weight_basic] + ([self.bias_basic] if include_bias and self.bias_basic is not None else [])
+        return super()._prior_penalty(include_bias) + gaussian_penalty(basic, self.basic_prior_var)
+
+    def extra_repr(self) -> str:
+        return (f"in_features={self.in_features}, out_features={self.out_features}, "
+                f"bias={self.bias_basis is not None}, equivariant_dim={self.weight_basis.dim}, "
+                f"equiv_prior_var={self.prior_var}, basic_prior_var={self.basic_prior_var}")

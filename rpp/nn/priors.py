@@ -1,0 +1,108 @@
+"""Gaussian priors of residual pathway layers, and their weight-decay form.
+
+An RPP layer has weights ``W = A + B``: ``A`` is equivariant, written as coefficients ``c`` in an
+*orthonormal* basis of the equivariant subspace (so ``|c|^2 = |A|_F^2``), and ``B`` is a free
+matrix. The priors are
+
+    c ~ N(0, s_eq^2 I),        B ~ N(0, s_basic^2 I)
+
+(the paper: ``s_eq^2 = 1e6``, ``s_basic^2 = 3`` for the MuJoCo transition models). Because the
+basis is orthonormal, the prior on ``c`` is the isotropic Gaussian of variance ``s_eq^2`` on the
+subspace itself -- the same prior the original code expressed through a full matrix ``w_equiv``
+projected onto the subspace (the component of ``w_equiv`` outside the subspace does not change the
+output, so under weight decay it decays to 0 and ``|w_equiv|^2 -> |A|^2``).
+
+``prior_penalty()`` of a model is the negative log prior up to a constant:
+
+    sum |c_W|^2 / (2 s_eq^2) + sum |c_b|^2 / (2 s_eq^2)          equivariant weights and biases
+  + sum |B|^2 / (2 s_basic^2) + sum |b_basic|^2 / (2 s_basic^2)  free weights and biases
+  + sum |g|^2 / (2 s_basic^2)                                     free gains of the nonlinearity
+
+(``c_W``, ``c_b``: coefficients of every linear layer's equivariant weight and bias; ``B``,
+``b_basic``: the free weight and bias of every RPP linear layer; ``g``: the per-channel gains of each
+RPP gated nonlinearity's free swish path). The bilinear layers' coefficients are not included (flat
+prior; the original code did not penalise them either). ``prior_penalty(include_bias=False)`` drops
+the two bias terms, which is exactly what the original objax code penalised (its ``w_equiv`` and
+``w_basic`` variables); the original RPP-conv code penalised biases too (the default here). Without
+the free-bias term a free bias in every layer is unregularised, and on small data sets it overfits
+(RPP-EMLP on 200 inertia examples: test MSE ~1.4x EMLP's without, ~EMLP's with).
+
+MAP training minimises ``sum_i loss_i + prior_penalty()``; with a per-example mean loss that is
+
+    loss = mse + model.prior_penalty() / n_train
+
+(i.e. a Gaussian likelihood of variance 1/2 per averaged output, the scale convention of the
+original code; multiply the mse by ``1 / (2 sigma^2)`` for another noise level).
+The original code wrote the same objective as ``mse + equiv_wd*|A|^2 + basic_wd*|B|^2``, so
+
+    equiv_wd = 1 / (2 n_train s_eq^2),      basic_wd = 1 / (2 n_train s_basic^2)
+
+:func:`wd_from_prior_var` and :func:`prior_var_from_wd` convert between the two forms.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import torch
+from torch import nn
+
+__all__ = [
+    "DEFAULT_EQUIV_PRIOR_VAR",
+    "DEFAULT_BASIC_PRIOR_VAR",
+    "RPP_INIT_SCALE",
+    "wd_from_prior_var",
+    "prior_var_from_wd",
+    "gaussian_penalty",
+    "prior_penalty",
+]
+
+DEFAULT_EQUIV_PRIOR_VAR = 1e6
+DEFAULT_BASIC_PRIOR_VAR = 3.0
+RPP_INIT_SCALE = 1e-3
+"""Free paths start at this multiple of a standard initialisation (as the original ``RPP_SCALE``)."""
+
+
+def wd_from_prior_var(prior_var: float, n_train: int) -> float:
+    """Weight-decay coefficient ``wd`` with ``wd*|w|^2 == |w|^2/(2 var)/n_train``.
+
+    Examples::
+
+        >>> wd_from_prior_var(3.0, 1000)   # basic_wd for s_basic^2 = 3 and 1000 examples
+        0.00016666666666666666
+    """
+    if prior_var <= 0 or n_train <= 0:
+        raise ValueError("prior_var and n_train must be positive")
+    return 1.0 / (2.0 * n_train * prior_var)
+
+
+def prior_var_from_wd(wd: float, n_train: int) -> float:
+    """Prior variance equivalent to weight decay ``wd`` (``mse + wd*|w|^2``) at ``n_train`` examples."""
+    if wd <= 0 or n_train <= 0:
+        raise ValueError("wd and n_train must be positive")
+    return 1.0 / (2.0 * n_train * wd)
+
+
+def gaussian_penalty(tensors: Iterable[torch.Tensor], prior_var: float | None) -> torch.Tensor | float:
+    """``sum |t|^2 / (2 prior_var)`` over ``tensors``; 0 for a flat prior (``prior_var=None``)."""
+    if prior_var is None:
+        return 0.0
+    total: torch.Tensor | float = 0.0
+    for t in tensors:
+        flat = t.reshape(-1)
+        total = total + torch.dot(flat, flat)  # one pass, no temporary
+    return total / (2.0 * prior_var)
+
+
+def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor | float:
+    """Sum of ``_prior_penalty`` over the submodules of ``model`` that define one.
+
+    Every layer defines its own share (see the module docstring); a submodule is counted once
+    even when it is reachable twice.
+    """
+    total: torch.Tensor | float = 0.0
+    for m in model.modules():
+        own = getattr(m, "_prior_penalty", None)
+        if own is not None:
+            total = total + own(include_bias=include_bias)
+    return total

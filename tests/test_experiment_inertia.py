@@ -1,0 +1,82 @@
+"""The inertia experiment: its data have the symmetry they claim, and a resumed run equals an uninterrupted one."""
+from __future__ import annotations
+
+import torch
+
+from rpp.experiments import PrintLogger, get
+from rpp.experiments.inertia import make_data
+from rpp.groups import O, O2eR3
+from rpp.reps import Scalar, V
+
+TINY = {"model": "rpp", "epochs": 4, "ch": 16, "n_train": 64, "n_test": 64, "batch_size": 32,
+        "eval_every": 2, "checkpoint_every": 1}
+
+
+def _transformed(X, Y, G, n=4):
+    rep_in, rep_out = (5 * Scalar + 5 * V)(G), (V**2)(G)
+    for g in G.samples(n).float():
+        yield X @ rep_in.rho(g).float().T, Y @ rep_out.rho(g).float().T
+
+
+def test_inertia_data_are_o3_equivariant_and_modified_only_o2():
+    X, Y = make_data(50, seed=0, modified=False)
+    for gX, gY in _transformed(X, Y, O(3)):
+        assert torch.allclose(make_data_from(gX, modified=False), gY, atol=1e-4)
+    X, Y = make_data(50, seed=0, modified=True)
+    for gX, gY in _transformed(X, Y, O2eR3()):
+        assert torch.allclose(make_data_from(gX, modified=True), gY, atol=1e-4)
+    errs = [(make_data_from(gX, modified=True) - gY).abs().max() for gX, gY in _transformed(X, Y, O(3))]
+    assert max(errs) > 1e-2  # the modification really breaks O(3)
+
+
+def make_data_from(X, modified):
+    """The target of make_data, recomputed for given inputs."""
+    k = 5
+    m, r = X[:, :k], X[:, k:].reshape(len(X), k, 3)
+    eye = torch.eye(3)
+    r2 = (r**2).sum(-1)[..., None, None]
+    inertia = (m[..., None, None] * (r2 * eye - r[..., :, None] * r[..., None, :])).sum(1)
+    if modified:
+        inertia = inertia + 0.3 * inertia[:, :, 2:3] * eye[2][None, None, :]
+    return inertia.reshape(len(X), 9)
+
+
+def test_data_depend_on_seed_only():
+    assert torch.equal(make_data(10, 3, True)[0], make_data(10, 3, True)[0])
+    assert not torch.equal(make_data(10, 3, True)[0], make_data(10, 4, True)[0])
+
+
+class _StopAfter(PrintLogger):
+    """Asks the run to stop once it has logged ``n`` train steps."""
+
+    def __init__(self, n, path):
+        super().__init__(path, every=10**9)
+        self.n = n
+
+    def should_stop(self):
+        return sum("train_mse" in s for _, s in self.history) >= self.n
+
+
+def test_resumed_run_equals_uninterrupted(tmp_path):
+    exp = get("inertia")
+    cfg = exp.validate({**TINY, "seed": 1})
+    full = exp.run(dict(cfg), PrintLogger(tmp_path / "full", every=10**9))
+    first = _StopAfter(3, tmp_path / "resumed")       # stops in epoch 2, after checkpointing epoch 1
+    assert exp.run(dict(cfg), first) == {}
+    assert first.load_checkpoint()["epoch"] >= 1
+    second = PrintLogger(tmp_path / "resumed", every=10**9)
+    resumed = exp.run(dict(cfg), second)
+    assert resumed["test_mse"] == full["test_mse"]
+    assert resumed["equivariance_error"] == full["equivariance_error"]
+    assert min(s for s, _ in second.history) >= 2      # it did not start over
+
+
+def test_models_learn_and_report_equivariance(tmp_path):
+    exp = get("inertia")
+    out = {}
+    for model in ("mlp", "emlp", "rpp"):
+        cfg = exp.validate({**TINY, "model": model, "epochs": 2, "checkpoint_every": 0, "dataset": "inertia"})
+        out[model] = exp.run(cfg, PrintLogger(tmp_path / model, every=10**9))
+        assert torch.isfinite(torch.tensor(out[model]["test_mse"]))
+    assert out["emlp"]["equivariance_error"] < 1e-4 < out["mlp"]["equivariance_error"]
+    assert out["rpp"]["equivariance_error"] > out["emlp"]["equivariance_error"]

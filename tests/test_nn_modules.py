@@ -1,0 +1,265 @@
+"""rpp.nn module behaviour: priors, state_dict round trips, dtype/device, torch.compile, diagnostics,
+RPP convolutions, the MLP baseline and the HNN vector field."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+
+from rpp.groups import O, SO2eR3
+from rpp.nn import (EMLP, MLP, MLPH, RPPEMLP, ConvNet, EquivariantLinear, HomBasis, RPPConv, RPPConvNet,
+                    RPPGatedNonlinearity, RPPLinear, equivariance_error, hamiltonian_dynamics, layer_report,
+                    off_equivariant_fraction, prior_var_from_wd, wd_from_prior_var)
+from rpp.reps import Scalar, V
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+G = O(3)
+RIN, ROUT = (5 * Scalar + 5 * V)(G), (V ** 2)(G)
+
+
+def _rpp(seed=0, **kw):
+    torch.manual_seed(seed)
+    return RPPEMLP(RIN, ROUT, G, ch=48, num_layers=2, **kw)
+
+
+# ---- priors -----------------------------------------------------------------------------------
+def test_prior_penalty_matches_its_formula():
+    model = _rpp(equiv_prior_var=7.0, basic_prior_var=0.5)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.normal_()
+    eq = sum(c.pow(2).sum() for m in model.modules() if isinstance(m, RPPLinear) for c in m.weight_coeffs)
+    basic = sum(m.weight_basic.pow(2).sum() for m in model.modules()
+                if isinstance(m, (RPPLinear, RPPGatedNonlinearity)))
+    expected = eq / (2 * 7.0) + basic / (2 * 0.5)
+    torch.testing.assert_close(model.prior_penalty(include_bias=False), expected)
+    eq_b = sum(c.pow(2).sum() for m in model.modules() if isinstance(m, RPPLinear) for c in m.bias_coeffs)
+    basic_b = sum(m.bias_basic.pow(2).sum() for m in model.modules() if isinstance(m, RPPLinear))
+    torch.testing.assert_close(model.prior_penalty(), expected + eq_b / (2 * 7.0) + basic_b / (2 * 0.5))
+    # the penalty on coefficients is the penalty on the equivariant weight: the basis is orthonormal
+    lin = model.network[0].linear
+    torch.testing.assert_close(sum(c.pow(2).sum() for c in lin.weight_coeffs), lin.equivariant_weight().pow(2).sum())
+    # EMLP and MLP have flat priors unless asked
+    assert EMLP(RIN, ROUT, G, ch=24, num_layers=1).prior_penalty() == 0.0
+    mlp = MLP(RIN, ROUT, G, ch=16, num_layers=1, prior_var=2.0)
+    torch.testing.assert_close(mlp.prior_penalty(include_bias=False),
+                               sum(m.weight.pow(2).sum() for m in mlp.net if isinstance(m, nn.Linear)) / 4.0)
+
+
+def test_prior_penalty_gradient_is_weight_decay():
+    """d/dw [penalty / n] = 2 * wd * w with wd = 1 / (2 n var): the original code's weight decay."""
+    n = 1000
+    model = _rpp(equiv_prior_var=1e6, basic_prior_var=3.0)
+    (model.prior_penalty() / n).backward()
+    lin = model.network[0].linear
+    torch.testing.assert_close(lin.weight_basic.grad, 2 * wd_from_prior_var(3.0, n) * lin.weight_basic.detach())
+    torch.testing.assert_close(lin.weight_coeffs[0].grad,
+                               2 * wd_from_prior_var(1e6, n) * lin.weight_coeffs[0].detach())
+    assert prior_var_from_wd(wd_from_prior_var(3.0, n), n) == pytest.approx(3.0)
+
+
+def test_rpp_init_is_nearly_equivariant_and_free_path_grows_error():
+    model = _rpp()
+    x = torch.randn(64, RIN.size())
+    err0 = equivariance_error(model, RIN, ROUT, G, x)
+    assert 1e-7 < err0 < 0.05  # free paths start at 1e-3 of a standard init
+    with torch.no_grad():
+        for p in model.free_parameters():
+            p.mul_(100.0)
+    assert equivariance_error(model, RIN, ROUT, G, x) > 3 * err0
+
+
+# ---- persistence, dtype, compile --------------------------------------------------------------
+_CHILD = r"""
+import sys, json, torch
+sys.path.insert(0, sys.argv[1])
+from rpp.groups import O
+from rpp.reps import Scalar, V
+from rpp.nn import RPPEMLP, EMLP
+G = O(3)
+torch.manual_seed(12345)  # a different seed: every value must come from the state dict
+kind = sys.argv[3]
+cls = RPPEMLP if kind == "rpp" else EMLP
+model = cls(5 * Scalar + 5 * V, V ** 2, G, ch=48, num_layers=2, dtype=torch.float64)
+model.load_state_dict(torch.load(sys.argv[2] + ".pt"))
+x = torch.load(sys.argv[2] + ".x.pt")
+with torch.no_grad():
+    torch.save(model(x), sys.argv[2] + ".y.pt")
+"""
+
+
+@pytest.mark.parametrize("kind", ["rpp", "emlp"])
+def test_state_dict_reload_in_new_process_is_bit_exact(tmp_path, kind):
+    torch.manual_seed(0)
+    cls = RPPEMLP if kind == "rpp" else EMLP
+    model = cls(RIN, ROUT, G, ch=48, num_layers=2, dtype=torch.float64)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.01 * torch.randn_like(p))
+    x = torch.randn(32, RIN.size(), dtype=torch.float64)
+    base = str(tmp_path / "m")
+    torch.save(model.state_dict(), base + ".pt")
+    torch.save(x, base + ".x.pt")
+    subprocess.run([sys.executable, "-c", _CHILD, str(ROOT), base, kind], check=True, timeout=120)
+    with torch.no_grad():
+        assert torch.equal(torch.load(base + ".y.pt"), model(x))
+    # only parameters are saved: bases and index tables are derived from the config
+    assert all(k.rsplit(".", 2)[-2] in ("weight_coeffs", "bias_coeffs", "in_weights", "out_weights")
+               or k.endswith(("weight_basic", "bias_basic")) for k in model.state_dict())
+
+
+def test_dtype_and_device_moves():
+    model = _rpp()
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    x = torch.randn(4, RIN.size())
+    y32 = model(x)
+    model.double()
+    assert all(b.dtype in (torch.float64, torch.long) for b in model.buffers())
+    torch.testing.assert_close(model(x.double()).float(), y32, rtol=1e-5, atol=1e-6)
+    model.to("cpu")  # devices go through the same _apply path
+    m64 = RPPEMLP(RIN, ROUT, G, ch=24, num_layers=1, dtype=torch.float64)
+    assert m64(torch.randn(3, RIN.size(), dtype=torch.float64)).dtype == torch.float64
+
+
+def test_torch_compile_traces_whole_model_with_backward():
+    torch.manual_seed(0)
+    model = RPPEMLP(RIN, ROUT, G, ch=24, num_layers=1)
+    x = torch.randn(8, RIN.size())
+    compiled = torch.compile(model, backend="aot_eager", fullgraph=True)  # one graph, no breaks
+    torch.testing.assert_close(compiled(x), model(x), rtol=1e-5, atol=1e-6)
+    compiled(x).pow(2).sum().backward()
+    assert model.network[0].linear.weight_coeffs[0].grad is not None
+
+
+@pytest.mark.slow
+def test_torch_compile_inductor_forward():
+    """The default (inductor) backend: ~20 s of compilation on 2 CPU cores, forward only."""
+    torch.manual_seed(0)
+    model = RPPEMLP(RIN, ROUT, G, ch=24, num_layers=1)
+    x = torch.randn(8, RIN.size())
+    compiled = torch.compile(model, fullgraph=True)
+    with torch.no_grad():
+        torch.testing.assert_close(compiled(x), model(x), rtol=1e-5, atol=1e-5)
+
+
+# ---- diagnostics ------------------------------------------------------------------------------
+def test_layer_report_and_off_equivariant_fraction():
+    model = _rpp()
+    rows = {r["name"]: r for r in layer_report(model)}
+    lin = rows["network.0.linear"]
+    assert lin["kind"] == "RPPLinear" and 0 < lin["off_fraction"] < 0.01
+    assert rows["network.0.nonlinearity"]["free_rms"] == pytest.approx(1e-3)
+    model.zero_free_()
+    assert all(r["off_fraction"] < 1e-6 for r in layer_report(model) if r["kind"] != "RPPGatedNonlinearity")
+    # a plain Linear between representation spaces: random weights are mostly off the subspace,
+    # their projection is entirely on it
+    plain = nn.Linear(RIN.size(), ROUT.size())
+    frac = off_equivariant_fraction(plain.weight, RIN, ROUT)
+    assert 0.5 < frac <= 1.0
+    hb = HomBasis(ROUT, RIN, dtype=torch.float64)
+    proj = hb.projector(plain.weight.detach().double())
+    assert off_equivariant_fraction(proj, basis=hb) < 1e-12
+    assert off_equivariant_fraction(proj + 0.1 * torch.randn_like(proj), basis=hb) > 0.01
+    rows = layer_report(nn.Sequential(plain), linear_reps={"0": (RIN, ROUT)})
+    assert rows[0]["off_fraction"] == pytest.approx(frac)
+
+
+def test_equivariance_error_separates_models():
+    x = torch.randn(64, RIN.size(), dtype=torch.float64)
+    torch.manual_seed(0)
+    emlp = EMLP(RIN, ROUT, G, ch=48, num_layers=2, dtype=torch.float64)
+    mlp = MLP(RIN, ROUT, G, ch=48, num_layers=2, dtype=torch.float64)
+    assert equivariance_error(emlp, RIN, ROUT, G, x) < 1e-12
+    assert equivariance_error(mlp, RIN, ROUT, G, x) > 0.1
+    assert equivariance_error(mlp, V + Scalar + 4 * (Scalar + V), V ** 2, G, x) > 0.1  # unbound reps ok
+
+
+# ---- convolutions -----------------------------------------------------------------------------
+def test_rpp_conv_is_conv_plus_fully_connected():
+    torch.manual_seed(0)
+    layer = RPPConv(3, 5, 3, image_size=(8, 6), stride=2, equiv_prior_var=2.0, basic_prior_var=0.25)
+    x = torch.randn(4, 3, 8, 6)
+    y = layer(x)
+    assert y.shape == (4, 5, 4, 3) and layer.out_size == (4, 3)
+    expected = layer.conv(x) + layer.linear(x.flatten(1)).view(4, 5, 4, 3)
+    torch.testing.assert_close(y, expected)
+    with torch.no_grad():
+        layer.linear.weight.zero_()
+        layer.linear.bias.zero_()
+    torch.testing.assert_close(layer(x), layer.conv(x))
+    pen = layer.conv.weight.pow(2).sum() / 4.0 + layer.linear.weight.pow(2).sum() / 0.5
+    torch.testing.assert_close(layer._prior_penalty(include_bias=False), pen)
+    torch.testing.assert_close(layer._prior_penalty(), pen + layer.conv.bias.pow(2).sum() / 4.0)  # linear bias is 0
+    # the conv path alone is translation equivariant (circular shift of an input zero at the border)
+    conv_only = RPPConv(1, 2, 3, image_size=10, linear=False)
+    img = torch.zeros(1, 1, 10, 10)
+    img[0, 0, 3:5, 3:6] = torch.randn(2, 3)
+    torch.testing.assert_close(conv_only(torch.roll(img, (2, 1), (2, 3))), torch.roll(conv_only(img), (2, 1), (2, 3)))
+
+
+def test_rpp_conv_net_shapes_and_training_step():
+    torch.manual_seed(0)
+    for net in (RPPConvNet(alpha=1, image_size=16), ConvNet(alpha=1, image_size=16),
+                RPPConvNet(alpha=1, image_size=16, mode="fc")):
+        x = torch.randn(3, 3, 16, 16)
+        out = net(x)
+        assert out.shape == (3, 10)
+        loss = nn.functional.cross_entropy(out, torch.tensor([0, 1, 2])) + net.prior_penalty() / 100
+        loss.backward()
+    assert ConvNet(alpha=1, image_size=16).prior_penalty() != 0.0  # conv prior only
+
+
+# ---- MLP and HNN ------------------------------------------------------------------------------
+def test_mlp_signature_and_hnn_dynamics():
+    mlp = MLP(RIN, ROUT, G, ch=32, num_layers=3)
+    assert mlp(torch.randn(7, RIN.size())).shape == (7, ROUT.size())
+    assert sum(isinstance(m, nn.Linear) for m in mlp.net) == 4
+    z = torch.randn(5, 4)
+    torch.testing.assert_close(hamiltonian_dynamics(lambda s: 0.5 * (s ** 2).sum(-1), z),
+                               torch.cat([z[:, 2:], -z[:, :2]], -1))
+    H = SO2eR3()
+    hm = MLPH(4 * V, 1, H, ch=16, num_layers=2)
+    zz = torch.randn(6, 12, requires_grad=False)
+    f = hm.dynamics(zz, create_graph=True)
+    assert f.shape == (6, 12) and f.requires_grad
+    f.pow(2).sum().backward()  # trainable through the vector field (double backward)
+    assert hm.net[0].weight.grad is not None
+
+
+def test_reset_parameters_and_repr():
+    model = _rpp()
+    before = [p.detach().clone() for p in model.parameters()]
+    torch.manual_seed(99)
+    model.reset_parameters()
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.parameters()))
+    text = repr(model)
+    assert "RPPLinear" in text and "equiv_prior_var" in text and "BiLinear" in text
+    lin = EquivariantLinear(RIN, ROUT, bias=False)
+    assert lin.bias() is None and lin(torch.randn(2, RIN.size())).shape == (2, 9)
+
+
+@pytest.mark.parametrize("force_gather", [False, True])
+def test_hom_basis_assembly_matches_blocks(force_gather, monkeypatch):
+    """W from the blocks' definition, for contiguous and for scattered (tensor product) layouts."""
+    from rpp.reps import hom_blocks
+    if force_gather:
+        monkeypatch.setattr(HomBasis, "max_grid_pieces", 0)
+    for rin, rout in [(RIN, (Scalar + V + V ** 2)(G)), ((V + Scalar)(G) * (V + Scalar)(G), (2 * V + Scalar)(G))]:
+        hb = HomBasis(rout, rin, dtype=torch.float64)
+        assert (hb._grid is None) == force_gather
+        coeffs = [torch.randn(s, dtype=torch.float64) for s in hb.coeff_shapes]
+        ref = torch.zeros(rout.size(), rin.size(), dtype=torch.float64)
+        for blk, c, q in zip(hom_blocks(rin, rout), coeffs, hb.bases()):
+            vals = torch.einsum("abk,dek->adbe", c, q)
+            for a in range(c.shape[0]):
+                for b in range(c.shape[1]):
+                    ref[blk.out_index[a][:, None], blk.in_index[b][None, :]] = vals[a, :, b, :]
+        torch.testing.assert_close(hb.assemble(coeffs), ref, rtol=0, atol=1e-14)
+        # projection: coefficients of an assembled W come back exactly (orthonormal blocks)
+        for c0, c1 in zip(coeffs, hb.project(ref)):
+            torch.testing.assert_close(c0, c1)
