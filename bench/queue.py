@@ -10,14 +10,18 @@ process start-up is not counted; per-job overhead = slots / throughput.
 """
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+# This file is named queue.py: keep its folder off sys.path so that "import queue" finds the stdlib.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
 import argparse
 import os
 import subprocess
-import sys
 import tempfile
 import time
 import uuid
-from pathlib import Path
 
 import sqlalchemy as sa
 

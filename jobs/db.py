@@ -49,8 +49,9 @@ jobs = sa.Table(
     sa.Column("error", sa.Text),  # traceback of the last failure
     sa.Column("summary", sa.JSON),
     sa.Column("needs", sa.JSON),  # {param: {"grid":..., "job": id, "artefact": name}} resolved at submit
-    sa.Index("ix_jobs_claim", "status", "priority", "id"),
 )
+# Claims scan queued jobs in (priority desc, id) order straight off this index.
+sa.Index("ix_jobs_claim", jobs.c.status, jobs.c.priority.desc(), jobs.c.id)
 
 metrics = sa.Table(
     "metrics",

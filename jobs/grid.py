@@ -171,7 +171,7 @@ def expand(doc: dict, source: str = "<grid>") -> list[JobSpec]:
         point = dict(zip(keys, values))
         for seed in seeds:
             full = {**point, "seed": seed}
-            if any(_matches(full, ex) for ex in excludes):
+            if any(_matches({**config, **full}, ex) for ex in excludes):
                 continue
             cfg = {**config, **point}
             where = {k: "config" for k in config} | {k: "grid" for k in point}

@@ -50,6 +50,8 @@ def submit(eng: Engine, specs: list[JobSpec], rerun_failed: bool = False) -> Sub
     report = SubmitReport(grid=specs[0].grid if specs else "")
     by_hash = {s.config_hash: s for s in specs}
     with transaction(eng) as conn:
+        if not is_sqlite(conn):  # as BEGIN IMMEDIATE does on SQLite: concurrent submits of a grid must not race
+            conn.execute(sa.text("SELECT pg_advisory_xact_lock(7171)"))
         t = now(conn)
         existing = {h: (jid, st) for h, jid, st in _by_hash(conn, list(by_hash))}
         report.existing = Counter(st for _, st in existing.values())
@@ -134,23 +136,30 @@ def _statements(dialect: str) -> dict[str, sa.Executable]:
     """The hot-path statements, built once per dialect (building them costs more than running them)."""
     t = now_sql(dialect)
     lease = sa.bindparam("lease", type_=sa.Float)
-    claimable = sa.or_(jobs.c.status == "queued",
-                       sa.and_(jobs.c.status == "running", jobs.c.lease_until < t,
-                               jobs.c.attempt < jobs.c.max_attempts))
-    pick = (sa.select(jobs.c.id).where(claimable, ~_unmet_needs())
-            .order_by(jobs.c.priority.desc(), jobs.c.id).limit(1))
+    order = (jobs.c.priority.desc(), jobs.c.id)
+    # Two candidates, tried in this order: a job whose worker vanished (lease expired, attempts
+    # left), then the best queued job. Separate statements keep each one an index range scan.
+    expired = (sa.select(jobs.c.id).where(jobs.c.status == "running", jobs.c.lease_until < t,
+                                          jobs.c.attempt < jobs.c.max_attempts).order_by(*order).limit(1))
+    queued = sa.select(jobs.c.id).where(jobs.c.status == "queued", ~_unmet_needs()).order_by(*order).limit(1)
     if dialect != "sqlite":
-        pick = pick.with_for_update(skip_locked=True, of=jobs)
+        expired = expired.with_for_update(skip_locked=True, of=jobs)
+        queued = queued.with_for_update(skip_locked=True, of=jobs)
+
+    def take(pick):
+        return (jobs.update().where(jobs.c.id == pick.scalar_subquery())
+                .values(status="running", worker=sa.bindparam("worker"), device=sa.bindparam("device"),
+                        attempt=jobs.c.attempt + 1, lease_until=t + lease, started=t, heartbeat=t, finished=None)
+                .returning(jobs.c.id, jobs.c.grid, jobs.c.experiment, jobs.c.config, jobs.c.attempt,
+                           jobs.c.max_attempts, jobs.c.needs))
+
     fence = _fenced_params()
     holds = sa.select(jobs.c.id).where(fence)
     if dialect != "sqlite":
         holds = holds.with_for_update()
     return {
-        "claim": jobs.update().where(jobs.c.id == pick.scalar_subquery())
-        .values(status="running", worker=sa.bindparam("worker"), device=sa.bindparam("device"),
-                attempt=jobs.c.attempt + 1, lease_until=t + lease, started=t, heartbeat=t, finished=None)
-        .returning(jobs.c.id, jobs.c.grid, jobs.c.experiment, jobs.c.config, jobs.c.attempt,
-                   jobs.c.max_attempts, jobs.c.needs),
+        "take_expired": take(expired),
+        "take_queued": take(queued),
         "holds": holds,
         "finish": jobs.update().where(fence).values(status="done", summary=sa.bindparam("summary", type_=sa.JSON),
                                                     finished=t, lease_until=None, error=None),
@@ -177,18 +186,20 @@ def claim(eng: Engine, worker: str, device: str, lease_s: float) -> Claim | None
 
 
 def _claim(conn: Connection, worker: str, device: str, lease_s: float) -> Claim | None:
-    row = conn.execute(_statements(conn.dialect.name)["claim"],
-                       {"worker": worker, "device": device, "lease": lease_s}).first()
+    st, args = _statements(conn.dialect.name), {"worker": worker, "device": device, "lease": lease_s}
+    row = conn.execute(st["take_expired"], args).first() or conn.execute(st["take_queued"], args).first()
     if row is None:
         return None
     cfg = dict(row.config)
-    if row.needs:
-        paths = dict(conn.execute(
-            sa.select(job_deps.c.name, artefacts.c.path)
-            .join(artefacts, sa.and_(artefacts.c.job_id == job_deps.c.dep_id, artefacts.c.name == job_deps.c.name))
-            .where(job_deps.c.job_id == row.id)).all())
-        cfg.update(paths)
-    return Claim(row.id, row.grid, row.experiment, cfg, row.attempt, row.max_attempts, worker)
+    missing = []
+    for name, dep in (row.needs or {}).items():  # parameter -> the producer job and its artefact's name
+        art = dep.get("artefact", name)
+        path = conn.execute(sa.select(artefacts.c.path)
+                            .where(artefacts.c.job_id == dep["job"], artefacts.c.name == art)).scalar_one_or_none()
+        if path is None:
+            missing.append(f"needs.{name}: job {dep['job']} of grid {dep['grid']!r} registered no artefact {art!r}")
+        cfg[name] = path
+    return Claim(row.id, row.grid, row.experiment, cfg, row.attempt, row.max_attempts, worker, missing)
 
 
 def expire_lost(eng: Engine) -> int:

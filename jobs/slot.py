@@ -269,6 +269,22 @@ def _jsonable(summary):
     return json.loads(json.dumps(summary, default=float))
 
 
+def _stop_with_parent() -> None:
+    """Ask Linux for a SIGTERM when our parent (jobs.worker) dies, so a killed supervisor's slots
+    checkpoint and re-queue their jobs instead of running on unsupervised."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jobs.slot", description=__doc__)
     ap.add_argument("--db")
@@ -290,13 +306,24 @@ def main(argv=None) -> int:
         print(f"jobs.slot: error: {e}", file=sys.stderr)
         return 1
 
+    sigints, stopping = 0, False
+
     def _stop(signum, _frame):
-        if slot.stop.is_set() and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        slot.stop.set()
+        # A handler runs between any two bytecodes of the main thread, even inside another call
+        # of itself (Ctrl-C gives us SIGINT from the terminal and SIGTERM from jobs.worker at
+        # once). Event.set() holds a lock that a nested set() would wait for forever: set it once.
+        nonlocal sigints, stopping
+        if signum == signal.SIGINT:
+            sigints += 1
+            if sigints > 1:  # a second Ctrl-C: stop at once, without a checkpoint
+                raise KeyboardInterrupt
+        if not stopping:
+            stopping = True
+            slot.stop.set()
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    _stop_with_parent()
     try:
         return slot.run()
     except DatabaseError as e:

@@ -45,7 +45,7 @@ def report(eng, grid: str | None = None) -> str:
             progress = f"{(r.step or 0) + 1 if r.step is not None else 0}/{r.total_steps or '?'}"
             state = "" if (r.lease_until or 0) >= t else "  lease expired"
             rows.append([r.id, r.grid, r.worker, r.device, r.attempt, progress,
-                         f"{t - r.heartbeat:.0f}s ago{state}" if r.heartbeat else "-"])
+                         f"{max(0.0, t - r.heartbeat):.0f}s ago{state}" if r.heartbeat else "-"])
         lines += ["", "running:", _table(["job", "grid", "worker", "device", "attempt", "step", "heartbeat"], rows)]
     if failed:
         rows = [[r.id, r.grid, r.attempt, _last_line(r.error)] for r in failed]

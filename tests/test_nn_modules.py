@@ -244,14 +244,21 @@ def test_reset_parameters_and_repr():
 
 
 @pytest.mark.parametrize("force_gather", [False, True])
-def test_hom_basis_assembly_matches_blocks(force_gather, monkeypatch):
-    """W from the blocks' definition, for contiguous and for scattered (tensor product) layouts."""
+@pytest.mark.parametrize("sparse", [False, True])
+def test_hom_basis_assembly_matches_blocks(force_gather, sparse, monkeypatch):
+    """W from the blocks' definition, for contiguous and for scattered (tensor product) layouts,
+    with the one-shot sparse assembly and with the per-block (grid / gather) paths."""
     from rpp.reps import hom_blocks
     if force_gather:
         monkeypatch.setattr(HomBasis, "max_grid_pieces", 0)
+    if not sparse:
+        monkeypatch.setattr(HomBasis, "max_sparse_nnz", 0)
     for rin, rout in [(RIN, (Scalar + V + V ** 2)(G)), ((V + Scalar)(G) * (V + Scalar)(G), (2 * V + Scalar)(G))]:
         hb = HomBasis(rout, rin, dtype=torch.float64)
         assert (hb._grid is None) == force_gather
+        assert hb._sparse == sparse
+        # round-off of the solver is snapped to exact zeros (no tiny / subnormal entries in W)
+        assert all(((q == 0) | (q.abs() > 1e-9)).all() for q in hb.bases())
         coeffs = [torch.randn(s, dtype=torch.float64) for s in hb.coeff_shapes]
         ref = torch.zeros(rout.size(), rin.size(), dtype=torch.float64)
         for blk, c, q in zip(hom_blocks(rin, rout), coeffs, hb.bases()):

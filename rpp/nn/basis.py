@@ -60,6 +60,25 @@ def _orthonormal(basis: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     return u[:, :rank]
 
 
+SNAP_TOL = 1e-10
+"""Basis entries below ``SNAP_TOL`` times the largest one are solver round-off and are set to 0."""
+
+
+def _snap(q: np.ndarray, tol: float = SNAP_TOL) -> np.ndarray:
+    """``q`` with its round-off entries (``|q| < tol * max|q|``) set to exactly 0.
+
+    The solver's bases carry ~1e-16 noise (and values down to 1e-60) where the exact basis is 0.
+    Kept, it makes every assembled ``W`` dense with tiny entries, and products of those with small
+    gradients are subnormal floats, which are 10-100x slower in every GEMM of a (double) backward.
+    The orthonormal columns change by at most ``sqrt(n) * tol``.
+    """
+    if q.size == 0:
+        return q
+    q = q.copy()
+    q[np.abs(q) < tol * max(float(np.abs(q).max()), 1.0)] = 0.0
+    return q
+
+
 class HomBasis(nn.Module):
     """Orthonormal block basis of ``Hom_G(rep_in, rep_out)`` (or of the invariants of ``rep_out``).
 
@@ -84,6 +103,10 @@ class HomBasis(nn.Module):
     """Above this many (row run, column run) pieces, W is placed with one gather instead."""
     use_grid = True
     """Place block values by concatenation when the layout allows (else, or if False, one gather)."""
+    max_sparse_nnz = 800_000
+    """Up to this many nonzero (W entry, coefficient) pairs, :meth:`assemble` is one sparse
+    gather-multiply-scatter over all blocks (a few ops instead of several per block; 20 bytes a
+    pair, so at most 16 MB); above it (or at 0) the per-block paths."""
 
     def __init__(self, rep_out: Any, rep_in: Any = None, dtype: torch.dtype | None = None,
                  device: torch.device | str | None = None) -> None:
@@ -110,7 +133,7 @@ class HomBasis(nn.Module):
                 ii = torch.as_tensor(blk.in_index, dtype=torch.long)
                 basis = torch.as_tensor(blk.basis).double().cpu().numpy()
             d_out, d_in = oi.shape[1], ii.shape[1]
-            q = _orthonormal(basis.reshape(d_out * d_in, -1)).reshape(d_out, d_in, -1)
+            q = _snap(_orthonormal(basis.reshape(d_out * d_in, -1))).reshape(d_out, d_in, -1)
             k = q.shape[-1]
             if k == 0 or oi.shape[0] == 0 or ii.shape[0] == 0:
                 continue
@@ -134,6 +157,37 @@ class HomBasis(nn.Module):
         gidx[gidx < 0] = offset  # the trailing zero of the value vector
         self.register_buffer("gather_index", gidx.to(device), persistent=False)
         self._grid = self._canonical_grid() if self.use_grid else None
+        rows, cols, vals = self._sparse_triplets()
+        self._sparse = 0 < rows.numel() <= self.max_sparse_nnz
+        if self._sparse:
+            self._sparse_vals64 = vals
+            self.register_buffer("sparse_rows", rows.to(device), persistent=False)
+            self.register_buffer("sparse_cols", cols.to(device), persistent=False)
+            self.register_buffer("sparse_vals", vals.to(device=device, dtype=dtype), persistent=False)
+
+    def _sparse_triplets(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``W.flatten()[rows] += vals * cat(c.flatten())[cols]`` over the nonzero basis entries of
+        every block (sorted by row), i.e. the dense basis of the whole Hom space in sparse form."""
+        rows, cols, vals = [], [], []
+        off = 0
+        for (m_out, m_in, k), q, oi, ii in zip(self.coeff_shapes, self._basis64, self._out_idx, self._in_idx):
+            d, e, kk = torch.nonzero(q, as_tuple=True)
+            if d.numel() and m_out * m_in * d.numel() <= self.max_sparse_nnz:
+                a = torch.arange(m_out)[:, None, None]
+                b = torch.arange(m_in)[None, :, None]
+                rows.append((oi[a, d] * self.in_size + ii[b, e]).reshape(-1))
+                cols.append((off + (a * m_in + b) * k + kk).reshape(-1))
+                vals.append(q[d, e, kk].expand(m_out, m_in, -1).reshape(-1))
+            elif d.numel():
+                return torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.long), torch.zeros(0)
+            off += m_out * m_in * k
+            if sum(r.numel() for r in rows) > self.max_sparse_nnz:
+                return torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.long), torch.zeros(0)
+        if not rows:
+            return torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.long), torch.zeros(0)
+        rows_, cols_, vals_ = torch.cat(rows), torch.cat(cols), torch.cat(vals)
+        order = torch.argsort(rows_ * max(self.dim, 1) + cols_)
+        return rows_[order].contiguous(), cols_[order].contiguous(), vals_[order].contiguous()
 
     def _canonical_grid(self) -> dict | None:
         """How the blocks tile ``W``: row and column *segments* (runs of consecutive positions shared
@@ -184,6 +238,9 @@ class HomBasis(nn.Module):
         for j, master in enumerate(self._basis64):
             cur = getattr(self, f"basis{j}")
             setattr(self, f"basis{j}", master.to(device=cur.device, dtype=cur.dtype))
+        if self._sparse:
+            cur = self.sparse_vals
+            self.sparse_vals = self._sparse_vals64.to(device=cur.device, dtype=cur.dtype)
         return out
 
     def bases(self) -> list[torch.Tensor]:
@@ -195,6 +252,10 @@ class HomBasis(nn.Module):
         if self.num_blocks == 0:
             ref = self.basis_dtype_device()
             w = torch.zeros(self.out_size * self.in_size, dtype=ref[0], device=ref[1])
+        elif self._sparse:
+            c = torch.cat([c.reshape(-1) for c in coeffs]) if len(coeffs) > 1 else coeffs[0].reshape(-1)
+            vals = c.index_select(0, self.sparse_cols) * self.sparse_vals
+            w = vals.new_zeros(self.out_size * self.in_size).index_add(0, self.sparse_rows, vals)
         elif self._grid is not None:
             w = self._assemble_grid(coeffs)
         else:
