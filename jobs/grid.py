@@ -1,7 +1,7 @@
 """Grid files: YAML -> the list of job configs they describe.
 
-A grid is ``seeds x grid`` (a cartesian product), on top of shared ``config``,
-with per-point ``overrides`` and ``exclude`` d points; see ../design.md. Every
+A grid is ``seeds x grid`` (a cartesian product) on top of shared ``config``,
+with per-point ``overrides`` and without the ``exclude`` points; see design.md. Every
 error is a :class:`GridError` naming the file and the key that caused it.
 
 ``needs`` maps a parameter of this grid's experiment to an artefact of another

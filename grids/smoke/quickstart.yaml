@@ -8,7 +8,7 @@ grid:
 config:
   dataset: modified_inertia
   n_train: 1000
-  epochs: 60
+  epochs: 250
   ch: 128
-  eval_every: 5
-  checkpoint_every: 20
+  eval_every: 10
+  checkpoint_every: 50

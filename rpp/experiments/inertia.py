@@ -116,7 +116,10 @@ EXPERIMENT = Experiment(
         "ch": Param("int", 384, "hidden channels", min=1),
         "num_layers": Param("int", 3, "hidden layers", min=1),
         "equiv_prior_var": Param("float", 1e6, "RPP: prior variance of the equivariant path", min=0),
-        "basic_prior_var": Param("float", 1.0, "RPP: prior variance of the free path", min=0),
+        # Measured with grids/paper/inertia_prior_ablation.yaml (modified inertia, 500 epochs): test MSE
+        # 0.32 at 1e-5, 0.38 at 1e-4, 2.6 at 1e-3, 5.3-6.0 at 1e-2..1; EMLP 0.85. The original code's
+        # default basic_wd = 1e2 at 1000 examples is 5e-6 in this parameterisation.
+        "basic_prior_var": Param("float", 1e-5, "RPP: prior variance of the free path", min=0),
         "eval_every": Param("int", 10, "epochs between test evaluations", min=1),
         "checkpoint_every": Param("int", 50, "epochs between checkpoints (0: never)", min=0),
     },
