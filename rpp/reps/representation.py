@@ -163,14 +163,20 @@ class Rep:
         if self._G is None:
             raise ValueError(f"{self!r} is not bound to a group; call it on one first, e.g. rep(O(3))")
 
-    def __call__(self, G: Group) -> "Rep":
-        """Bind this rep to the group G."""
+    def _bound_to(self, G: Group) -> bool:
+        """Check that this rep may be bound to G; True if it already is."""
         if not isinstance(G, Group):
             raise TypeError(f"a representation can only be bound to a Group, got {type(G).__name__}")
         if self._G is not None:
             if self._G == G:
-                return self
+                return True
             raise ValueError(f"{self!r} is already bound to {self._G!r}, cannot rebind to {G!r}")
+        return False
+
+    def __call__(self, G: Group) -> "Rep":
+        """Bind this rep to the group G."""
+        if self._bound_to(G):
+            return self
         comps, perm = self._layout()
         if len(comps) == 1 and perm is None:
             return comps[0][0](G)
@@ -413,12 +419,8 @@ class Atom(Rep):
         return len(self.prims) == 0
 
     def __call__(self, G: Group) -> "Atom":
-        if not isinstance(G, Group):
-            raise TypeError(f"a representation can only be bound to a Group, got {type(G).__name__}")
-        if self._G is not None:
-            if self._G == G:
-                return self
-            raise ValueError(f"{self!r} is already bound to {self._G!r}, cannot rebind to {G!r}")
+        if self._bound_to(G):
+            return self
         return Atom(G, (Prim(p.kind, 0, G.d) for p in self.prims))
 
     def dual(self) -> "Atom":
