@@ -6,7 +6,7 @@ summary metrics: a table of mean ± std and the number of seeds, as Markdown and
 
 Examples:
   python -m analysis.figures --grid quickstart --out figures/quickstart
-  python -m analysis.figures --db postgresql://host/db --grid windy_pendulum --keys test_mse
+  python -m analysis.figures --db postgresql://host/db --grid inertia --keys test_mse
 """
 from __future__ import annotations
 

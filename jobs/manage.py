@@ -8,9 +8,9 @@ from .db import engine, transaction
 def main(action: str) -> int:
     doc = {
         "cancel": "Cancel queued and running jobs (running ones stop at their next heartbeat).\n\n"
-                  "Examples:\n  python -m jobs.cancel --grid windy_pendulum\n  python -m jobs.cancel 12 13",
+                  "Examples:\n  python -m jobs.cancel --grid inertia\n  python -m jobs.cancel 12 13",
         "requeue": "Queue failed or cancelled jobs again, from attempt 0 (checkpoints are kept).\n\n"
-                   "Examples:\n  python -m jobs.requeue --grid windy_pendulum\n"
+                   "Examples:\n  python -m jobs.requeue --grid inertia\n"
                    "  python -m jobs.requeue --status done 12     # run a finished job again",
     }[action]
     ap = cli.parser(f"jobs.{action}", doc)

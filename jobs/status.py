@@ -2,7 +2,7 @@
 
 Examples:
   python -m jobs.status
-  python -m jobs.status --grid windy_pendulum
+  python -m jobs.status --grid inertia
 """
 from __future__ import annotations
 

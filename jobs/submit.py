@@ -1,7 +1,7 @@
 """Expand a grid file into jobs in the results database.
 
 Examples:
-  python -m jobs.submit grids/paper/windy_pendulum.yaml
+  python -m jobs.submit grids/paper/inertia.yaml
   python -m jobs.submit grids/paper/inertia.yaml seeds=1 config.epochs=5 name=inertia_smoke
   python -m jobs.submit grids/smoke/quickstart.yaml --dry-run
 """

@@ -2,7 +2,7 @@
 # One rpp worker per GPU on each node, all against one PostgreSQL database.
 #
 #   export JOBS_DB=postgresql://user@dbhost:5432/rpp
-#   python -m jobs.submit grids/paper/windy_pendulum.yaml       # once, from anywhere
+#   python -m jobs.submit grids/paper/inertia.yaml             # once, from anywhere
 #   sbatch --nodes=4 jobs/slurm/worker.sbatch                  # as many nodes as you like
 #
 # Jobs are claimed with FOR UPDATE SKIP LOCKED, so any number of nodes can share the
