@@ -31,10 +31,10 @@ def equivariance_error(fn: Callable[[torch.Tensor], torch.Tensor], rep_in: Rep, 
         raise ValueError(f"x has {x.shape[-1]} features but rep_in has size {rep_in.size()}")
     gs = group.samples(n_samples, generator=gen)
     Rin, Rout = rep_in.rho(gs).to(dtype), rep_out.rho(gs).to(dtype)
-    y = fn(x)
     err = 0.0
-    for i in range(n_samples):
-        lhs = fn(x @ Rin[i].T)
+    y = fn(x).detach()
+    for i in range(n_samples):  # no torch.no_grad(): fn may differentiate inside (e.g. an HNN's J grad H)
+        lhs = fn(x @ Rin[i].T).detach()
         rhs = y @ Rout[i].T
         scale = max(float(rhs.abs().max()), float(lhs.abs().max()), 1e-12)
         err = max(err, float((lhs - rhs).abs().max()) / scale)
