@@ -180,10 +180,8 @@ def expand(doc: dict, source: str = "<grid>") -> list[JobSpec]:
                     cfg.update(ov["set"])
                     where.update({k: f"overrides[{i}].set" for k in ov["set"]})
             cfg["seed"] = seed
-            for need in needs:
-                cfg.setdefault(need.name, None)  # filled with the artefact's path when claimed
             try:
-                cfg = exp.validate(cfg)
+                cfg = exp.validate(cfg, pending=[n.name for n in needs])  # paths filled in when claimed
             except ValidationError as e:
                 prefix = where.get(e.key, "seeds" if e.key == "seed" else "needs" if e.key else None)
                 key = f"{prefix}.{e.key}" if prefix and e.key else e.key

@@ -138,3 +138,15 @@ def test_cli_runs_selftest(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rpp.experiments"], env=env, cwd=tmp_path, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and re.search(r"^selftest +logs x=step", r.stdout, re.M), r.stdout
+
+
+def test_pending_parameters_may_be_required_and_are_left_unset():
+    from rpp.experiments import Experiment, Param, ValidationError
+
+    exp = Experiment("consumer", {"data": Param("path", Param.REQUIRED), "n": Param("int", 1)}, run=lambda c, l: {})
+    with pytest.raises(ValidationError, match="data: required"):
+        exp.validate({})
+    assert exp.validate({}, pending=["data"]) == {"data": None, "n": 1, "seed": 0}
+    assert exp.validate({"data": None}, pending=["data"])["data"] is None
+    with pytest.raises(ValidationError, match="unknown parameter"):
+        exp.validate({}, pending=["nope"])

@@ -4,7 +4,7 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 _TYPES: dict[str, tuple[type, ...]] = {
     "int": (int,),
@@ -94,8 +94,13 @@ class Experiment:
     allow_nan: frozenset[str] = field(default_factory=frozenset)
     doc: str = ""
 
-    def validate(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
-        """Return the full config (defaults filled in), or raise ValidationError naming the key."""
+    def validate(self, cfg: Mapping[str, Any], pending: Iterable[str] = ()) -> dict[str, Any]:
+        """Return the full config (defaults filled in), or raise ValidationError naming the key.
+
+        ``pending`` parameters are filled in later (a grid's ``needs``, at claim time): they must
+        exist and are left as None, even when required.
+        """
+        pending = set(pending)
         params = dict(self.params)
         params.setdefault("seed", Param("int", 0, "random seed"))
         out: dict[str, Any] = {}
@@ -104,7 +109,11 @@ class Experiment:
                 near = difflib.get_close_matches(key, list(params), n=1)
                 hint = f" (did you mean {near[0]!r}?)" if near else ""
                 raise ValidationError(key, f"unknown parameter of experiment {self.name!r}{hint}")
-            out[key] = params[key].check(key, value)
+            out[key] = None if key in pending else params[key].check(key, value)
+        for key in pending - set(out):
+            if key not in params:
+                raise ValidationError(key, f"unknown parameter of experiment {self.name!r}")
+            out[key] = None
         for key, p in params.items():
             if key not in out:
                 if p.default is Param.REQUIRED:
