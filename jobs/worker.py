@@ -86,8 +86,8 @@ def main() -> int:
         ap.error(str(e))
     url = resolve_url(args.db)
     engine(url)  # fail fast, with one line, if the database is unusable
-    procs: list[subprocess.Popen] = []
-    for i, (device, env) in enumerate(slots):
+    def start(i: int) -> subprocess.Popen:
+        device, env = slots[i]
         cmd = [sys.executable, "-m", "jobs.slot", "--db", url, "--device", device, "--lease", str(args.lease),
                "--runs-dir", args.runs_dir, "--poll", str(args.poll), "--index", str(i),
                "--progress", args.progress]
@@ -95,29 +95,49 @@ def main() -> int:
             cmd.append("--until-empty")
         if args.max_jobs:
             cmd += ["--max-jobs", str(args.max_jobs)]
-        procs.append(subprocess.Popen(cmd, env={**os.environ, **env}))
-    if sys.stderr.isatty() or args.progress == "on":
-        pass
-    else:
+        return subprocess.Popen(cmd, env={**os.environ, **env})
+
+    procs = [start(i) for i in range(len(slots))]
+    if not sys.stderr.isatty() and args.progress != "on":
         print(f"jobs.worker: {len(procs)} slot(s) on {', '.join(d for d, _ in slots)}", file=sys.stderr, flush=True)
+    stopping = False
 
     def _forward(signum, _frame):
+        nonlocal stopping
+        stopping = True
         for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)  # a terminal already sent SIGINT to the slots
 
     signal.signal(signal.SIGTERM, _forward)
     signal.signal(signal.SIGINT, _forward)
-    codes = []
-    for p in procs:
-        while True:
-            try:
-                codes.append(p.wait())
-                break
-            except KeyboardInterrupt:
+    return _supervise(procs, start, lambda: stopping)
+
+
+MAX_RESTARTS = 5
+
+
+def _supervise(procs: list[subprocess.Popen], start, stopping) -> int:
+    """Wait for the slots; restart one that died (e.g. a job crashed the interpreter) unless stopping.
+
+    The dead slot's job is not lost: its lease expires and a slot takes it over as the next attempt.
+    """
+    restarts = [0] * len(procs)
+    codes: list[int | None] = [None] * len(procs)
+    while None in codes:
+        time.sleep(0.2)
+        for i, p in enumerate(procs):
+            if codes[i] is not None or (rc := p.poll()) is None:
                 continue
-    bad = [c for c in codes if c not in (0, -signal.SIGTERM, -signal.SIGINT)]
-    return 1 if bad else 0
+            died = rc not in (0, -signal.SIGTERM, -signal.SIGINT)
+            if died and not stopping() and restarts[i] < MAX_RESTARTS:
+                restarts[i] += 1
+                print(f"jobs.worker: slot {i} exited with status {rc}; restarting it "
+                      f"({restarts[i]}/{MAX_RESTARTS})", file=sys.stderr, flush=True)
+                procs[i] = start(i)
+            else:
+                codes[i] = rc
+    return 1 if any(c not in (0, -signal.SIGTERM, -signal.SIGINT) for c in codes) else 0
 
 
 if __name__ == "__main__":

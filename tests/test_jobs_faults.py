@@ -185,3 +185,15 @@ def test_cancel_running_job_stops_its_worker(jq):
     assert len(jq.logs(job["id"])) == n_logs
     assert jq.ok("jobs.cancel", job["id"]).strip() == "cancelled 0 job(s)"
     assert follow.wait(10) == 0, follow.output()  # --follow ends with the job
+
+
+def test_job_that_kills_its_slot_is_retried_and_the_worker_restarts_the_slot(jq):
+    """A job that takes its process down (segfault-like) costs an attempt, not the worker."""
+    jq.submit(jq.grid("crash", config={"steps": 5, "crash_at_step": 2}, max_attempts=2, priority=1))
+    jq.submit(jq.grid("ok", config={"steps": 3}))
+    out = jq.run_workers(module="jobs.worker", lease=1.0, timeout=120)
+    crash, ok = jq.jobs("crash")[0], jq.jobs("ok")[0]
+    assert (ok["status"], ok["attempt"]) == ("done", 1)
+    assert (crash["status"], crash["attempt"]) == ("failed", 2)
+    assert "lease expired" in crash["error"]
+    assert out.count("restarting it") == 2, out

@@ -2,11 +2,12 @@
 
 It logs ``x = step`` and ``y = step ** 2`` each step, sleeps ``sleep_s``, checkpoints
 every ``checkpoint_every`` steps and resumes from its checkpoint, and can be told to
-raise (``fail_at_step``) or to log NaN (``nan_at_step``).
+raise (``fail_at_step``), log NaN (``nan_at_step``) or kill its process (``crash_at_step``).
 """
 from __future__ import annotations
 
 import os
+import signal
 import time
 
 from .experiment import Experiment, Param
@@ -25,6 +26,8 @@ def run(cfg: dict, log) -> dict:
             return {"stopped_at": step}
         if cfg["fail_at_step"] is not None and step == cfg["fail_at_step"]:
             raise RuntimeError(f"selftest failure requested at step {step}")
+        if cfg["crash_at_step"] is not None and step == cfg["crash_at_step"]:
+            os.kill(os.getpid(), signal.SIGKILL)  # like a segfault: the process dies mid-job
         y = float("nan") if step == cfg["nan_at_step"] else float(step * step)
         log.log(step, x=float(step), y=y)
         if cfg["sleep_s"]:
@@ -49,6 +52,7 @@ EXPERIMENT = Experiment(
         "sleep_s": Param("float", 0.0, "seconds to sleep per step", min=0),
         "fail_at_step": Param("int", None, "raise RuntimeError at this step"),
         "nan_at_step": Param("int", None, "log y=NaN at this step"),
+        "crash_at_step": Param("int", None, "kill the worker process (SIGKILL) at this step"),
         "checkpoint_every": Param("int", 0, "checkpoint every k steps (0: never)", min=0),
         "artefact": Param("bool", False, "write a file and register it as artefact 'selftest_output'"),
         "input": Param("path", None, "an artefact path received through a grid's needs"),
