@@ -15,7 +15,7 @@ from typing import Any, Iterable
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
-from .db import artefacts, is_sqlite, job_deps, job_logs, jobs, metrics, now, now_sql, read, transaction, workers
+from .db import artefacts, is_sqlite, job_deps, job_logs, jobs, now, now_sql, read, transaction, workers
 from .grid import JobSpec
 
 

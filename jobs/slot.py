@@ -58,7 +58,6 @@ class Slot:
 
     def run(self) -> int:
         queue.register_worker(self.eng, self.worker, self.host, os.getpid(), self.device)
-        idle_since = None
         last_sweep = 0.0
         while not self.stop.is_set():
             if self.max_jobs is not None and self.jobs_done >= self.max_jobs:
@@ -66,20 +65,19 @@ class Slot:
             try:
                 claim, self.next_claim = self.next_claim or queue.claim(self.eng, self.worker, self.device,
                                                                         self.lease_s), None
+                if claim is None:
+                    if time.monotonic() - last_sweep > 5:
+                        queue.expire_lost(self.eng)
+                        last_sweep = time.monotonic()
+                    if self.until_empty and queue.pending(self.eng) == 0:
+                        break
             except sa.exc.OperationalError as e:  # database restarting or unreachable: retry
                 self.say(f"database error, retrying in 5 s: {str(e.orig or e).strip().splitlines()[0]}")
                 self.stop.wait(5)
                 continue
             if claim is None:
-                if time.monotonic() - last_sweep > 5:
-                    queue.expire_lost(self.eng)
-                    last_sweep = time.monotonic()
-                if self.until_empty and queue.pending(self.eng) == 0:
-                    break
-                idle_since = idle_since or time.monotonic()
                 self.stop.wait(self.poll_s)
                 continue
-            idle_since = None
             self.run_job(claim)
             self.jobs_done += 1
         if self.next_claim is not None:  # claimed with the last finish, but we are stopping

@@ -169,7 +169,7 @@ def test_cancel_running_job_stops_its_worker(jq):
     jq.wait_step(job["id"], 7)
     running = jq.job(job["id"])
     status = jq.ok("jobs.status")
-    assert re.search(rf"^g\s+0\s+0\s+1\s+0\s+0\s+0\s+1$", status, re.M), status
+    assert re.search(r"^g\s+0\s+0\s+1\s+0\s+0\s+0\s+1$", status, re.M), status
     line = re.search(rf"^{job['id']}\s+g\s+(\S+)\s+cpu\s+1\s+(\d+)/400\s+\d+s ago$", status, re.M)
     assert line and line.group(1) == running["worker"] and int(line.group(2)) >= 1, status
     follow = jq.start(job["id"], "--follow", module="jobs.logs", lease=None)

@@ -2,9 +2,9 @@
 import pytest
 import torch
 
-from rpp.groups import O, S, SL, SO, SO13, Z, D, O2eR3, SO2eR3, Reflection, Trivial
-from rpp.reps import (Atom, BlockV, PseudoScalar, Scalar, T, V, hom_blocks, uniform_rep)
-from tests.zoo import GROUPS, SMALL_REPS, Z2xZ2, MIRROR, SWAP, MUJOCO, ant_group
+from rpp.groups import O, S, SL, SO, O2eR3
+from rpp.reps import BlockV, PseudoScalar, Scalar, T, V, hom_blocks, uniform_rep
+from tests.zoo import GROUPS, SMALL_REPS, MIRROR, SWAP, MUJOCO, ant_group
 
 torch.set_num_threads(1)
 DT = torch.float64

@@ -71,7 +71,7 @@ def _mujoco():
     out["Walker2d"] = (SWAP, 5 * Scalar(SWAP) + 6 * V(SWAP), 3 * V(SWAP))
     # Swimmer-v5 (8) under Z2 (mirror y -> -y) x Z2 (front/back joint swap): P_<-> (x) V_v on joint pairs
     G = Z2xZ2
-    Pa, Vb, S0 = PseudoScalar(MIRROR).lift(G, 0), V(SWAP).lift(G, 1), Scalar(G)
+    Pa, S0 = PseudoScalar(MIRROR).lift(G, 0), Scalar(G)
     PV = PseudoScalar(MIRROR) * V(SWAP)  # a rep of MIRROR x SWAP == G
     assert PV.G == G
     out["Swimmer"] = (G, Pa + PV + S0 + Pa + Pa + PV, PV)
