@@ -3,12 +3,13 @@
 ``rpp.reps.hom_blocks(rep_in, rep_out)`` describes every equivariant ``W`` as a few blocks: block
 ``j`` fills the rows ``out_index[a]`` and columns ``in_index[b]`` of ``W`` with
 ``sum_k c[a, b, k] basis[:, :, k]`` for free coefficients ``c`` of shape ``(m_out, m_in, k)``.
-:class:`HomBasis` keeps those blocks as buffers and turns coefficients into ``W`` with one small
-matmul per block and a concatenation of the block values (and zeros) in ``W``'s own order -- row
-and column runs shared by the blocks of one atom type are precomputed, so no gather is needed
-when the representations are sums of contiguous components; otherwise one precomputed gather
-places the values. Memory ``O(out * in)`` however large the space of equivariant maps, never the
-``(out*in, dim)`` dense basis.
+:class:`HomBasis` keeps those blocks as buffers and turns coefficients into ``W`` either with one
+gather-multiply-scatter over the non-zero entries of all blocks (when there are at most
+``max_sparse_nnz`` of them: a few ops per layer, which matters under double backward) or, for
+larger layers, with one small matmul per block and a concatenation of the block values in ``W``'s
+own order (one precomputed gather where the components are scattered). Memory stays
+``O(out * in + nnz)`` however large the space of equivariant maps, never the ``(out*in, dim)``
+dense basis.
 
 Each block's basis is orthonormalised (Frobenius inner product over ``(d_out, d_in)``), so
 ``|c|^2 == |W|_F^2``: a Gaussian prior on the coefficients is the isotropic Gaussian on the
