@@ -142,9 +142,26 @@ def _signed_perm(m: torch.Tensor):
     return c, mn[np.arange(len(c)), c]
 
 
+def _components(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Connected components of an undirected graph: each node's label is the smallest node of its
+    component (min-label propagation with pointer jumping; numpy only, so no scipy import)."""
+    lab = np.arange(n)
+    while True:
+        low = np.minimum(lab[src], lab[dst])
+        new = lab.copy()
+        np.minimum.at(new, src, low)
+        np.minimum.at(new, dst, low)
+        while True:  # pointer jumping: follow labels to their roots
+            jumped = new[new]
+            if np.array_equal(jumped, new):
+                break
+            new = jumped
+        if np.array_equal(new, lab):
+            return lab
+        lab = new
+
+
 def _orbit(atom: Atom, disc):
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
     D = atom.size()
     perms = []
     for mats, sign in disc:
@@ -164,8 +181,7 @@ def _orbit(atom: Atom, disc):
         src += [idx, idx + D]
         dst += [col + D * neg, col + D * (~neg)]
     src, dst = np.concatenate(src), np.concatenate(dst)
-    g = sp.coo_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(2 * D, 2 * D))
-    _, lab = connected_components(g, directed=False)
+    lab = _components(2 * D, src, dst)
     lp, lm = lab[:D], lab[D:]
     valid = np.nonzero(lp != lm)[0]
     if valid.size == 0:
