@@ -73,17 +73,65 @@ def test_figures_cli_unknown_grid_is_one_line(small_db):
     assert "no jobs of grid 'nope'" in out.stderr and "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize("notebook", sorted((ROOT / "analysis" / "notebooks").glob("*.ipynb")), ids=lambda p: p.name)
-def test_notebooks_execute(small_db, notebook, monkeypatch):
+NOTEBOOKS = ROOT / "analysis" / "notebooks"
+
+
+def _execute(notebook: Path, monkeypatch, **env) -> list:
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
-    url, _ = small_db
-    monkeypatch.setenv("JOBS_DB", url)
-    monkeypatch.setenv("RPP_NOTEBOOK_GRID", "agrid")
-    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    for k, v in {**env, "PYTHONPATH": str(ROOT)}.items():
+        monkeypatch.setenv(k, v)
     nb = nbformat.read(notebook, as_version=4)
     nbclient.NotebookClient(nb, timeout=180, kernel_name="python3",
                             resources={"metadata": {"path": str(notebook.parent)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     assert any("image/png" in o.get("data", {}) for o in outputs), "the notebook drew no figure"
+    return outputs
+
+
+def test_every_notebook_is_tested():
+    assert {p.name for p in NOTEBOOKS.glob("*.ipynb")} == {"quickstart.ipynb", "inertia.ipynb"}
+
+
+def test_quickstart_notebook_executes(small_db, monkeypatch):
+    url, _ = small_db
+    _execute(NOTEBOOKS / "quickstart.ipynb", monkeypatch, JOBS_DB=url, RPP_NOTEBOOK_GRID="agrid")
+
+
+@pytest.fixture(scope="module")
+def inertia_db(tmp_path_factory):
+    """Tiny versions of the paper's inertia grid and prior ablation, run by a real worker."""
+    tmp = tmp_path_factory.mktemp("inertia")
+    url = f"sqlite:///{tmp / 'results.db'}"
+    tiny = ["seeds=1", "config.epochs=2", "config.ch=8", "config.n_train=32", "config.n_test=32",
+            "config.batch_size=16", "config.eval_every=1", "config.checkpoint_every=0"]
+    submit(engine(url), load_specs(ROOT / "grids/paper/inertia.yaml", tiny))
+    submit(engine(url), load_specs(ROOT / "grids/paper/inertia_prior_ablation.yaml",
+                                   [*tiny, "grid.basic_prior_var=[0.001,1.0]"]))
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
+                          "--poll", "0.1", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return url, tmp
+
+
+def test_inertia_table_and_figures(inertia_db):
+    url, tmp = inertia_db
+    out = subprocess.run([sys.executable, "-m", "analysis.inertia", "--db", url, "--out", str(tmp / "figs")],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    table = (tmp / "figs" / "inertia_table.md").read_text().splitlines()
+    assert table[0] == "| dataset | MLP | EMLP | RPP-EMLP | RPP equivariance error |"
+    assert [r.split(" | ")[0] for r in table[2:]] == ["| inertia", "| modified_inertia"]
+    assert all(r.count("(1)") == 3 for r in table[2:])  # one seed of each model per dataset
+    abl = (tmp / "figs" / "inertia_prior_ablation.md").read_text().splitlines()
+    assert [r.split(" | ")[0] for r in abl[2:]] == ["| 0.001", "| 1.0"]
+    for name in ("inertia_test_mse.png", "inertia_prior_ablation.png"):
+        assert (tmp / "figs" / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_inertia_notebook_executes(inertia_db, monkeypatch):
+    url, _ = inertia_db
+    outputs = _execute(NOTEBOOKS / "inertia.ipynb", monkeypatch, JOBS_DB=url)
+    assert any("RPP-EMLP" in o.get("data", {}).get("text/markdown", "") for o in outputs)
