@@ -143,8 +143,11 @@ def test_results_dataframes(jq):
 def test_many_workers_each_job_exactly_once(jq):
     # 16 slots on one SQLite file; fewer on PostgreSQL (its connections are shared with everyone's tests)
     n, workers = (300, 16) if jq.sqlite else (60, 6)
-    # two steps each: every job also writes metrics, a read-then-write transaction (the fence, then rows)
-    jq.submit(jq.grid("many", seeds=n, config={"steps": 2}))
+    # two steps each: every job also writes metrics, a read-then-write transaction (the fence, then rows).
+    # Bare jobs can all be done before the last slots have started (a slot claims its next job in the
+    # same transaction as it finishes one), so each step sleeps a little for the slots to overlap.
+    config = {"steps": 2, "sleep_s": 0.005 if jq.sqlite else 0.05}
+    jq.submit(jq.grid("many", seeds=n, config=config))
     p = jq.start("--workers", workers, "--until-empty", lease=30, poll=0.1)  # jobs.worker: the supervisor
     assert p.wait(150) == 0, p.output()[-3000:]
     out = p.output()
