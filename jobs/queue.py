@@ -171,6 +171,7 @@ def _statements(dialect: str) -> dict[str, sa.Executable]:
 
 
 def _fenced_params() -> sa.ColumnElement:
+    """The fence: the job is still running under this worker and attempt (bind with :func:`_fence_args`)."""
     return sa.and_(jobs.c.id == sa.bindparam("f_id"), jobs.c.worker == sa.bindparam("f_worker"),
                    jobs.c.attempt == sa.bindparam("f_attempt"), jobs.c.status == "running")
 
@@ -221,12 +222,6 @@ def pending(eng: Engine) -> int:
         queued = conn.execute(sa.select(sa.func.count())
                               .where(jobs.c.status == "queued", ~_unmet_needs())).scalar_one()
     return running + queued
-
-
-def _fenced(fence: tuple[int, str, int]) -> sa.ColumnElement:
-    job_id, worker, attempt = fence
-    return sa.and_(jobs.c.id == job_id, jobs.c.worker == worker, jobs.c.attempt == attempt,
-                   jobs.c.status == "running")
 
 
 def holds(conn: Connection, fence: tuple[int, str, int]) -> bool:
@@ -281,22 +276,23 @@ def finish(eng: Engine, fence, summary: dict | None, artefact_paths: dict[str, s
 def fail(eng: Engine, fence, error: str) -> str | None:
     """Record a failure: back to the queue while attempts remain, else ``failed``. Returns the new status."""
     with transaction(eng) as conn:
-        row = conn.execute(sa.select(jobs.c.attempt, jobs.c.max_attempts).where(_fenced(fence))).first()
+        args = _fence_args(fence)
+        row = conn.execute(sa.select(jobs.c.attempt, jobs.c.max_attempts).where(_fenced_params()), args).first()
         if row is None:
             return None
         status = "queued" if row.attempt < row.max_attempts else "failed"
         t = now_sql(conn.dialect.name)
-        res = conn.execute(jobs.update().where(_fenced(fence))
-                           .values(status=status, error=error, finished=t, lease_until=None))
+        res = conn.execute(jobs.update().where(_fenced_params())
+                           .values(status=status, error=error, finished=t, lease_until=None), args)
         return status if res.rowcount == 1 else None
 
 
 def release(eng: Engine, fence) -> bool:
     """Put an interrupted job back in the queue without using up one of its attempts."""
     with transaction(eng) as conn:
-        return conn.execute(jobs.update().where(_fenced(fence))
+        return conn.execute(jobs.update().where(_fenced_params())
                             .values(status="queued", attempt=jobs.c.attempt - 1, lease_until=None,
-                                    worker=None)).rowcount == 1
+                                    worker=None), _fence_args(fence)).rowcount == 1
 
 
 def select_ids(conn: Connection, grid: str | None, ids: Iterable[int] | None, statuses: Iterable[str]) -> list[int]:
