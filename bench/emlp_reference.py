@@ -97,22 +97,30 @@ def _median_steps(step, steps: int, warmup: int) -> tuple[float, float, list]:
     return statistics.median(ts), first, ts
 
 
-def _inertia_objax(bs: int, steps: int, warmup: int, train: bool) -> dict:
+def _built(make) -> tuple:
+    """(objax model, its build time and parameter count)."""
+    t = time.perf_counter()
+    model = make()
+    build = time.perf_counter() - t
+    return model, {"build_s": build, "params": int(sum(v.value.size for v in model.vars().values()))}
+
+
+def _random_batch(bs: int, *dims: int) -> tuple:
+    """Fixed-seed float32 standard-normal arrays of shape (bs, d), one per d."""
     import numpy as np
     import jax.numpy as jnp
-    import objax
+    rng = np.random.default_rng(0)
+    return tuple(jnp.asarray(rng.standard_normal((bs, d)), dtype=jnp.float32) for d in dims)
+
+
+def _inertia_objax(bs: int, steps: int, warmup: int, train: bool) -> dict:
     import emlp.nn as enn
     from emlp.groups import O
     from emlp.reps import Scalar, V
-    t = time.perf_counter()
-    model = enn.EMLP(5 * Scalar + 5 * V, V ** 2, O(3), ch=384, num_layers=3)
-    build = time.perf_counter() - t
-    res = {"build_s": build, "params": int(sum(v.value.size for v in model.vars().values()))}
+    model, res = _built(lambda: enn.EMLP(5 * Scalar + 5 * V, V ** 2, O(3), ch=384, num_layers=3))
     if not train:
-        return dict(res, time=build)
-    rng = np.random.default_rng(0)
-    x = jnp.asarray(rng.standard_normal((bs, 20)), dtype=jnp.float32)
-    y = jnp.asarray(rng.standard_normal((bs, 9)), dtype=jnp.float32)
+        return dict(res, time=res["build_s"])
+    x, y = _random_batch(bs, 20, 9)
 
     def loss(x, y):
         return ((model(x) - y) ** 2).mean()
@@ -142,21 +150,15 @@ def _objax_train(model, loss, batch, steps: int, warmup: int) -> dict:
 
 
 def _pendulum(bs: int, steps: int, warmup: int, train: bool) -> dict:
-    import numpy as np
     import jax
     import jax.numpy as jnp
     import emlp.nn as enn
     from emlp.groups import O2eR3
     from emlp.reps import Scalar, V
-    t = time.perf_counter()
-    model = enn.EMLPH(4 * V, Scalar, O2eR3(), ch=128, num_layers=3)
-    build = time.perf_counter() - t
-    res = {"build_s": build, "params": int(sum(v.value.size for v in model.vars().values()))}
+    model, res = _built(lambda: enn.EMLPH(4 * V, Scalar, O2eR3(), ch=128, num_layers=3))
     if not train:
-        return dict(res, time=build)
-    rng = np.random.default_rng(0)
-    z = jnp.asarray(rng.standard_normal((bs, 12)), dtype=jnp.float32)
-    dz = jnp.asarray(rng.standard_normal((bs, 12)), dtype=jnp.float32)
+        return dict(res, time=res["build_s"])
+    z, dz = _random_batch(bs, 12, 12)
 
     def loss(z, dz):
         g = jax.grad(lambda zz: model.H(zz))(z)  # H sums over the batch: per-sample gradients
