@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 from jobs import results
 from jobs.cli import run
 
-from .frames import curves, label, setting_columns, summary_table
+from .frames import curves, label, markdown, setting_columns, summary_table
 
 
 def plot_curves(metrics, key: str, by: list[str], ax, logy: bool = False) -> None:
@@ -61,7 +61,7 @@ def regenerate(grid: str, out: Path, db: str | None = None, keys: list[str] | No
     table = summary_table(jobs, by, keys)
     if not table.empty:
         (out / "summary.csv").write_text(table.to_csv(index=False))
-        (out / "summary.md").write_text(_markdown(table) + "\n")
+        (out / "summary.md").write_text(markdown(table))
         written += [out / "summary.csv", out / "summary.md"]
     status = jobs.status.value_counts().to_dict()
     (out / "jobs.csv").write_text(jobs.drop(columns=["summary", "error"]).to_csv(index=False))
@@ -69,14 +69,6 @@ def regenerate(grid: str, out: Path, db: str | None = None, keys: list[str] | No
     print(f"grid {grid}: {len(jobs)} jobs ({', '.join(f'{n} {s}' for s, n in status.items())}); "
           f"{len(written)} files in {out}/")
     return written
-
-
-def _markdown(df) -> str:
-    cols = list(df.columns)
-    rows = [[str(v) for v in r] for r in df.itertuples(index=False)]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def main() -> int:

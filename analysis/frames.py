@@ -61,3 +61,10 @@ def _pm(mean: float, std: float) -> str:
     if pd.isna(std):
         return f"{mean:.4g}"
     return f"{mean:.4g} ± {std:.2g}"
+
+
+def markdown(df: pd.DataFrame) -> str:
+    """``df`` as a Markdown table (header, rule, one line per row), ending in a newline."""
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(map(str, r)) + " |" for r in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"

@@ -22,6 +22,7 @@ from jobs import results
 from jobs.cli import run
 
 from .figures import plot_curves
+from .frames import markdown
 
 MODELS = ["mlp", "emlp", "rpp"]
 LABELS = {"mlp": "MLP", "emlp": "EMLP", "rpp": "RPP-EMLP"}
@@ -47,11 +48,6 @@ def ablation(jobs: pd.DataFrame) -> pd.DataFrame:
     done = jobs[(jobs.status == "done") & (jobs.model == "rpp")]
     g = done.groupby("basic_prior_var")["summary.test_mse"]
     return g.agg(["mean", "std", "count"]).reset_index()
-
-
-def markdown(df: pd.DataFrame) -> str:
-    head = "| " + " | ".join(map(str, df.columns)) + " |\n|" + "---|" * len(df.columns) + "\n"
-    return head + "\n".join("| " + " | ".join(map(str, r)) + " |" for r in df.itertuples(index=False)) + "\n"
 
 
 def regenerate(out: Path, db: str | None = None, grid: str = "inertia",
