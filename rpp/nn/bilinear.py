@@ -294,10 +294,15 @@ class BiLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         lead = x.shape[:-1]
-        if not self.paths:
-            return x.new_zeros(*lead, self.out_features)
-        xt = x.reshape(-1, x.shape[-1]).t().contiguous()  # (size, batch): batch innermost
+        y = self.forward_t(x.reshape(-1, x.shape[-1]).t().contiguous())
+        return y.t().reshape(*lead, self.out_features)
+
+    def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` on features-first activations: ``(in_features, batch) -> (out_features, batch)``
+        (what :class:`~rpp.nn.EMLP` uses inside: no activation is transposed)."""
         b = xt.shape[1]
+        if not self.paths:
+            return xt.new_zeros(self.out_features, b)
         ops = self._operands(xt)
         nq = len(self._in_types)
         z: list[torch.Tensor] = [xt] * len(self.paths)
@@ -319,8 +324,7 @@ class BiLinear(nn.Module):
             outs.append((a @ (ps[0] if len(ps) == 1 else torch.cat(ps, 0))).view(-1, b))  # (m_o d_o, b)
         parts = [xt.new_zeros(n_, b) if k < 0 else
                  (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
-        y = parts[0] if len(parts) == 1 else torch.cat(parts, 0)
-        return y.t().reshape(*lead, self.out_features)
+        return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

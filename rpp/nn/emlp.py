@@ -75,8 +75,13 @@ class EMLPBlock(nn.Module):
         self.bilinear = BiLinear(grep, grep, group, rank=bilinear_rank, **factory)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        lin = self.linear(x)
-        return self.nonlinearity(lin + self.bilinear(lin))
+        lead = x.shape[:-1]
+        return self.forward_t(x.reshape(-1, x.shape[-1]).t()).t().reshape(*lead, -1)
+
+    def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` on features-first activations: ``(in, batch) -> (out, batch)``."""
+        lin = self.linear.forward_t(xt)
+        return self.nonlinearity.forward_t(lin + self.bilinear.forward_t(lin))
 
 
 class EMLP(nn.Module):
@@ -129,7 +134,13 @@ class EMLP(nn.Module):
         self.network = nn.Sequential(*blocks, head)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.network(x)
+        # features-first inside: the bilinear layers' per-sample products are then vectorised over
+        # the batch without transposing any activation (one transpose in, one out)
+        lead = x.shape[:-1]
+        h = x.reshape(-1, x.shape[-1]).t()
+        for layer in self.network:
+            h = layer.forward_t(h)
+        return h.t().reshape(*lead, h.shape[0])
 
     def prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """Negative log prior up to a constant (see :mod:`rpp.nn.priors` for what is included)."""
@@ -193,7 +204,7 @@ class _HamiltonianMixin:
     """``forward(z)`` is the energy ``H(z)`` of shape ``(*,)``; :meth:`dynamics` is ``J grad H``."""
 
     def H(self, z: torch.Tensor) -> torch.Tensor:
-        return self.network(z).sum(-1)  # type: ignore[attr-defined]
+        return EMLP.forward(self, z).sum(-1)  # type: ignore[arg-type]
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return self.H(z)

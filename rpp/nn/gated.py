@@ -92,6 +92,10 @@ class GatedNonlinearity(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(x.index_select(-1, self.gates)) * x[..., self.num_gates:]
 
+    def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` on features-first activations ``(gated(rep).size(), batch)``."""
+        return torch.sigmoid(xt.index_select(0, self.gates)) * xt[self.num_gates:]
+
     def extra_repr(self) -> str:
         return f"size={self.size}, gates={self.num_gates}"
 
@@ -127,6 +131,10 @@ class RPPGatedNonlinearity(GatedNonlinearity):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         v = x[..., self.num_gates:]
         return torch.addcmul(torch.sigmoid(x.index_select(-1, self.gates)) * v, self.weight_basic, swish(v))
+
+    def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        v = xt[self.num_gates:]
+        return torch.addcmul(torch.sigmoid(xt.index_select(0, self.gates)) * v, self.weight_basic.unsqueeze(1), swish(v))
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         return gaussian_penalty([self.weight_basic], self.basic_prior_var)

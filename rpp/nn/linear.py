@@ -100,6 +100,12 @@ class EquivariantLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return F.linear(x, self.weight(), self.bias())
 
+    def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` on features-first activations: ``(in_features, batch) -> (out_features, batch)``."""
+        bias = self.bias()
+        w = self.weight()
+        return w @ xt if bias is None else torch.addmm(bias.unsqueeze(1), w, xt)
+
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         params = list(self.weight_coeffs) + (list(self.bias_coeffs) if include_bias else [])
         return gaussian_penalty(params, self.prior_var)
