@@ -58,8 +58,7 @@ def test_prior_penalty_gradient_is_weight_decay():
     (model.prior_penalty() / n).backward()
     lin = model.network[0].linear
     torch.testing.assert_close(lin.weight_basic.grad, 2 * wd_from_prior_var(3.0, n) * lin.weight_basic.detach())
-    torch.testing.assert_close(lin.weight_coeffs[0].grad,
-                               2 * wd_from_prior_var(1e6, n) * lin.weight_coeffs[0].detach())
+    torch.testing.assert_close(lin.weight_coeff.grad, 2 * wd_from_prior_var(1e6, n) * lin.weight_coeff.detach())
     assert prior_var_from_wd(wd_from_prior_var(3.0, n), n) == pytest.approx(3.0)
 
 
@@ -109,8 +108,8 @@ def test_state_dict_reload_in_new_process_is_bit_exact(tmp_path, kind):
     with torch.no_grad():
         assert torch.equal(torch.load(base + ".y.pt"), model(x))
     # only parameters are saved: bases and index tables are derived from the config
-    assert all(k.rsplit(".", 2)[-2] in ("weight_coeffs", "bias_coeffs", "in_weights", "out_weights")
-               or k.endswith(("weight_basic", "bias_basic")) for k in model.state_dict())
+    assert all(k.endswith(("weight_coeff", "bias_coeff", "weight_in", "weight_out", "weight_basic", "bias_basic"))
+               for k in model.state_dict())
 
 
 def test_dtype_and_device_moves():
@@ -133,7 +132,7 @@ def test_torch_compile_traces_whole_model_with_backward():
     compiled = torch.compile(model, backend="aot_eager", fullgraph=True)  # one graph, no breaks
     torch.testing.assert_close(compiled(x), model(x), rtol=1e-5, atol=1e-6)
     compiled(x).pow(2).sum().backward()
-    assert model.network[0].linear.weight_coeffs[0].grad is not None
+    assert model.network[0].linear.weight_coeff.grad is not None
 
 
 @pytest.mark.slow

@@ -248,13 +248,24 @@ class HomBasis(nn.Module):
         """The block bases, each ``(d_out, d_in, k)``."""
         return [getattr(self, f"basis{j}") for j in range(self.num_blocks)]
 
-    def assemble(self, coeffs: Sequence[torch.Tensor]) -> torch.Tensor:
-        """Dense ``W`` (``(out, in)``; ``(out,)`` for invariants) from block coefficients."""
+    def assemble(self, coeffs: Sequence[torch.Tensor] | torch.Tensor) -> torch.Tensor:
+        """Dense ``W`` (``(out, in)``; ``(out,)`` for invariants) from block coefficients: a list of
+        :attr:`coeff_shapes` tensors, or all of them flattened into one ``(dim,)`` vector."""
+        if isinstance(coeffs, torch.Tensor):
+            flat = coeffs
+            if not self._sparse and self.num_blocks:
+                sizes = [a * b * k for a, b, k in self.coeff_shapes]
+                coeffs = [v.view(sh) for v, sh in zip(torch.split(flat, sizes), self.coeff_shapes)]
+        else:
+            flat = None
         if self.num_blocks == 0:
             ref = self.basis_dtype_device()
             w = torch.zeros(self.out_size * self.in_size, dtype=ref[0], device=ref[1])
         elif self._sparse:
-            c = torch.cat([c.reshape(-1) for c in coeffs]) if len(coeffs) > 1 else coeffs[0].reshape(-1)
+            if flat is not None:
+                c = flat
+            else:
+                c = torch.cat([c.reshape(-1) for c in coeffs]) if len(coeffs) > 1 else coeffs[0].reshape(-1)
             vals = c.index_select(0, self.sparse_cols) * self.sparse_vals
             w = vals.new_zeros(self.out_size * self.in_size).index_add(0, self.sparse_rows, vals)
         elif self._grid is not None:

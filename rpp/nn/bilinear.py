@@ -71,6 +71,14 @@ def _runs(ix: torch.Tensor, max_runs: int | None = 8) -> list[tuple[int, int]] |
     return runs
 
 
+def _views(flat: torch.Tensor, shapes: list[tuple[int, int]]) -> list[torch.Tensor]:
+    if not shapes:
+        return []
+    if len(shapes) == 1:
+        return [flat.view(shapes[0])]
+    return [v.view(sh) for v, sh in zip(torch.split(flat, [a * b for a, b in shapes]), shapes)]
+
+
 class BiLinear(nn.Module):
     r"""Equivariant bilinear layer ``x -> W(x) x`` with ``W(x)`` built from matrix-shaped parts of ``x``.
 
@@ -150,12 +158,12 @@ class BiLinear(nn.Module):
             self._in_paths[self._path_in[j]].append(j)
             self._out_cols[self._path_out[j]].append(p.n * p.r)
             self._out_paths[self._path_out[j]].append(j)
-        self.in_weights = nn.ParameterList(
-            [nn.Parameter(torch.empty(sum(rows), int(in_types[i].shape[0]), **factory))
-             for i, rows in zip(self._in_types, self._in_rows)])
-        self.out_weights = nn.ParameterList(
-            [nn.Parameter(torch.empty(int(out_types[o].shape[0]), sum(cols), **factory))
-             for o, cols in zip(self._out_types, self._out_cols)])
+        # one flat parameter each for all betas and all alphas (few tensors: each costs autograd and
+        # optimizer time per step); :attr:`in_weights` / :attr:`out_weights` are views of them
+        self._in_shapes = [(sum(rows), int(in_types[i].shape[0])) for i, rows in zip(self._in_types, self._in_rows)]
+        self._out_shapes = [(int(out_types[o].shape[0]), sum(cols)) for o, cols in zip(self._out_types, self._out_cols)]
+        self.weight_in = nn.Parameter(torch.empty(sum(a * b for a, b in self._in_shapes), **factory))
+        self.weight_out = nn.Parameter(torch.empty(sum(a * b for a, b in self._out_shapes), **factory))
         self._in_dims = [tuple(in_types[i].shape) for i in self._in_types]   # (m_i, d_i)
 
         # Operands: each x_i once, then each M(t_n). Rows that are runs of consecutive positions are
@@ -205,6 +213,16 @@ class BiLinear(nn.Module):
         pieces.sort()
         self._out_pieces = [(n_, k, off) for _, n_, k, off in pieces]
         self.reset_parameters()
+
+    @property
+    def in_weights(self) -> list[torch.Tensor]:
+        """``beta`` per input type: ``(sum of n r over its paths, m_i)`` views of :attr:`weight_in`."""
+        return _views(self.weight_in, self._in_shapes)
+
+    @property
+    def out_weights(self) -> list[torch.Tensor]:
+        """``alpha`` per output type: ``(m_o, sum of n r over its paths)`` views of :attr:`weight_out`."""
+        return _views(self.weight_out, self._out_shapes)
 
     def _slices(self, j: int) -> tuple[slice, slice]:
         """Rows of path ``j`` in its input type's ``in_weights``, columns in its output type's ``out_weights``."""
@@ -261,6 +279,7 @@ class BiLinear(nn.Module):
 
     def reset_parameters(self) -> None:
         with torch.no_grad():
+            ins, outs = self.in_weights, self.out_weights
             fan = [0] * len(self._out_types)
             for p, k in zip(self.paths, self._path_out):
                 fan[k] += p.n * p.m_i * p.d_i
@@ -268,8 +287,8 @@ class BiLinear(nn.Module):
                 rows, cols = self._slices(j)
                 # theta = sum_r alpha beta has variance r var(alpha) var(beta) = init_scale^2 / fan:
                 # an output fed by unit-variance inputs starts with variance ~ init_scale^2
-                self.in_weights[self._path_in[j]][rows].normal_(0.0, 1.0 / math.sqrt(p.m_i))
-                self.out_weights[self._path_out[j]][:, cols].normal_(
+                ins[self._path_in[j]][rows].normal_(0.0, 1.0 / math.sqrt(p.m_i))
+                outs[self._path_out[j]][:, cols].normal_(
                     0.0, self.init_scale * math.sqrt(p.m_i / (p.r * fan[self._path_out[j]])))
 
     def coefficients(self, j: int) -> torch.Tensor:
@@ -329,4 +348,4 @@ class BiLinear(nn.Module):
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "
                 f"paths={len(self.paths)}, rank={self.rank}, "
-                f"params={sum(w.numel() for w in self.parameters())}")
+                f"params={self.weight_in.numel() + self.weight_out.numel()}")

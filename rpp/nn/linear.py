@@ -16,13 +16,18 @@ from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_
 __all__ = ["EquivariantLinear", "RPPLinear"]
 
 
+def _blocks(flat: torch.Tensor, shapes: list[tuple[int, int, int]]) -> list[torch.Tensor]:
+    sizes = [a * b * k for a, b, k in shapes]
+    return [v.view(sh) for v, sh in zip(torch.split(flat, sizes), shapes)]
+
+
 class EquivariantLinear(nn.Module):
     r"""Linear map ``y = A x + b`` with ``A`` in ``Hom_G(rep_in, rep_out)`` and ``b`` G-invariant.
 
-    ``A`` is parameterised by its coefficients in an orthonormal block basis (``weight_coeffs``,
-    one tensor ``(m_out, m_in, k)`` per block of :func:`rpp.reps.hom_blocks`), ``b`` likewise
-    (``bias_coeffs``). ``A`` is assembled per forward from the blocks (no dense basis). The
-    initialisation is emlp's: an orthogonal matrix projected onto the equivariant subspace, and a
+    ``A`` is parameterised by its coefficients in an orthonormal block basis (``weight_coeff``, one
+    flat parameter; :attr:`weight_coeffs` views it as one ``(m_out, m_in, k)`` tensor per block of
+    :func:`rpp.reps.hom_blocks`), ``b`` likewise (``bias_coeff``). ``A`` is assembled per forward
+    from the blocks (no dense basis). The initialisation is emlp's: an orthogonal matrix projected onto the equivariant subspace, and a
     ``U(0, 1)/sqrt(out)`` bias projected onto the invariants. Unlike :class:`torch.nn.Linear`,
     :meth:`weight` and :meth:`bias` are methods (the dense matrices are derived, not stored).
 
@@ -53,41 +58,47 @@ class EquivariantLinear(nn.Module):
         self.in_features, self.out_features = int(rep_in.size()), int(rep_out.size())
         self.prior_var = prior_var
         self.weight_basis = HomBasis(rep_out, rep_in, **factory)
-        self.weight_coeffs = nn.ParameterList(
-            [nn.Parameter(torch.empty(s, **factory)) for s in self.weight_basis.coeff_shapes])
+        # one flat parameter per basis (few tensors: each costs autograd and optimizer time per step)
+        self.weight_coeff = nn.Parameter(torch.empty(self.weight_basis.dim, **factory))
         if bias:
             self.bias_basis = HomBasis(rep_out, None, **factory)
-            self.bias_coeffs = nn.ParameterList(
-                [nn.Parameter(torch.empty(s, **factory)) for s in self.bias_basis.coeff_shapes])
+            self.bias_coeff = nn.Parameter(torch.empty(self.bias_basis.dim, **factory))
         else:
             self.bias_basis = None
-            self.bias_coeffs = nn.ParameterList()
+            self.register_parameter("bias_coeff", None)
         EquivariantLinear.reset_parameters(self)
+
+    @property
+    def weight_coeffs(self) -> list[torch.Tensor]:
+        """Views of :attr:`weight_coeff` as one ``(m_out, m_in, k)`` tensor per basis block."""
+        return _blocks(self.weight_coeff, self.weight_basis.coeff_shapes)
+
+    @property
+    def bias_coeffs(self) -> list[torch.Tensor]:
+        """Views of :attr:`bias_coeff` per invariant block (empty without bias)."""
+        return [] if self.bias_coeff is None else _blocks(self.bias_coeff, self.bias_basis.coeff_shapes)
 
     def reset_parameters(self) -> None:
         """Projected orthogonal weight and projected ``U(0,1)/sqrt(out)`` bias (as emlp)."""
         with torch.no_grad():
-            if len(self.weight_coeffs):
-                ref = self.weight_coeffs[0]
+            ref = self.weight_coeff
+            if ref.numel():
                 raw = torch.empty(self.out_features, self.in_features, dtype=ref.dtype, device=ref.device)
                 nn.init.orthogonal_(raw)
-                for p, c in zip(self.weight_coeffs, self.weight_basis.project(raw)):
-                    p.copy_(c)
-            if self.bias_basis is not None and len(self.bias_coeffs):
-                ref = self.bias_coeffs[0]
+                ref.copy_(torch.cat([c.reshape(-1) for c in self.weight_basis.project(raw)]))
+            if self.bias_coeff is not None and self.bias_coeff.numel():
                 raw = torch.rand(self.out_features, dtype=ref.dtype, device=ref.device) / math.sqrt(self.out_features)
-                for p, c in zip(self.bias_coeffs, self.bias_basis.project(raw)):
-                    p.copy_(c)
+                self.bias_coeff.copy_(torch.cat([c.reshape(-1) for c in self.bias_basis.project(raw)]))
 
     def equivariant_weight(self) -> torch.Tensor:
         """The equivariant weight ``A`` as a dense ``(out, in)`` matrix."""
-        return self.weight_basis.assemble(list(self.weight_coeffs))
+        return self.weight_basis.assemble(self.weight_coeff)
 
     def equivariant_bias(self) -> torch.Tensor | None:
         """The invariant bias ``b`` ``(out,)``, or ``None`` without bias."""
         if self.bias_basis is None:
             return None
-        return self.bias_basis.assemble(list(self.bias_coeffs))
+        return self.bias_basis.assemble(self.bias_coeff)
 
     def weight(self) -> torch.Tensor:  # noqa: D401 - a method so that it is always current
         """The effective weight used in forward, ``(out, in)``."""
@@ -107,7 +118,7 @@ class EquivariantLinear(nn.Module):
         return w @ xt if bias is None else torch.addmm(bias.unsqueeze(1), w, xt)
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        params = list(self.weight_coeffs) + (list(self.bias_coeffs) if include_bias else [])
+        params = [self.weight_coeff] + ([self.bias_coeff] if include_bias and self.bias_coeff is not None else [])
         return gaussian_penalty(params, self.prior_var)
 
     def extra_repr(self) -> str:
