@@ -129,12 +129,14 @@ class RPPGatedNonlinearity(GatedNonlinearity):
             self.weight_basic.fill_(RPP_INIT_SCALE)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        v = x[..., self.num_gates:]
-        return torch.addcmul(torch.sigmoid(x.index_select(-1, self.gates)) * v, self.weight_basic, swish(v))
+        return self.forward_t(x.reshape(-1, x.shape[-1]).t()).t().reshape(*x.shape[:-1], self.size)
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
-        v = xt[self.num_gates:]
-        return torch.addcmul(torch.sigmoid(xt.index_select(0, self.gates)) * v, self.weight_basic.unsqueeze(1), swish(v))
+        # v * (sigmoid(gate) + g * sigmoid(v)): one sigmoid serves both paths (scalars gate themselves),
+        # cheaper than a separate swish under double backward
+        s = torch.sigmoid(xt)
+        return xt[self.num_gates:] * torch.addcmul(s.index_select(0, self.gates), self.weight_basic.unsqueeze(1),
+                                                   s[self.num_gates:])
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         return gaussian_penalty([self.weight_basic], self.basic_prior_var)
