@@ -42,6 +42,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import kernels
+
 __all__ = ["BiLinear"]
 
 
@@ -69,6 +71,12 @@ def _runs(ix: torch.Tensor, max_runs: int | None = 8) -> list[tuple[int, int]] |
             if max_runs is not None and len(runs) > max_runs:
                 return None
     return runs
+
+
+def _range(ix: torch.Tensor) -> tuple[int, int] | None:
+    """``(start, length)`` if ``ix`` is consecutive positions, else None."""
+    a = int(ix[0]) if ix.numel() else 0
+    return (a, int(ix.numel())) if torch.equal(ix, torch.arange(a, a + ix.numel())) else None
 
 
 def _views(flat: torch.Tensor, shapes: list[tuple[int, int]]) -> list[torch.Tensor]:
@@ -196,6 +204,54 @@ class BiLinear(nn.Module):
         self.register_buffer("in_index", torch.cat(gathered) if gathered else torch.zeros(0, dtype=torch.long),
                              persistent=False)
 
+        # Metadata of the fused loops (rpp.nn.kernels): z rows grouped by input type, product rows by
+        # output type, and where each path's L(t_n) entries live in the input.
+        z_base, off = [], 0
+        for (m_i, d_i), rows in zip(self._in_dims, self._in_rows):
+            z_base.append(off)
+            off += sum(rows) * d_i
+        self._z_rows = off
+        self._out_dims = [tuple(out_types[o].shape) for o in self._out_types]  # (m_o, d_o)
+        p_base, off = [], 0
+        for (m_o, d_o), cols in zip(self._out_dims, self._out_cols):
+            p_base.append(off)
+            off += sum(cols) * d_o
+        self._p_rows = off
+        meta_rows, t_off = [], 0
+        for j, p in enumerate(paths):
+            q, k = self._path_in[j], self._path_out[j]
+            zr = z_base[q] + sum(self._in_rows[q][:self._in_paths[q].index(j)]) * p.d_i
+            pr = p_base[k] + sum(self._out_cols[k][:self._out_paths[k].index(j)]) * p.d_o
+            meta_rows.append([p.n, p.r, p.d_o, p.d_i, t_off, zr, pr])
+            t_off += p.n * p.d_o * p.d_i
+        self._z_base, self._p_base = z_base, p_base
+        self.register_buffer("path_meta", torch.tensor(meta_rows, dtype=torch.long).reshape(-1, 7), persistent=False)
+        self.register_buffer("t_pos", torch.cat([t for t, _ in self._path_index]) if paths else
+                             torch.zeros(0, dtype=torch.long), persistent=False)
+        for q, i in enumerate(self._in_types):
+            self.register_buffer(f"in_pos{q}", in_types[i].reshape(-1), persistent=False)
+        for k, o in enumerate(self._out_types):
+            self.register_buffer(f"out_pos{k}", out_types[o].reshape(-1), persistent=False)
+        self._in_ranges = [_range(in_types[i].reshape(-1)) for i in self._in_types]
+        self._out_ranges = [_range(out_types[o].reshape(-1)) for o in self._out_types]
+        # input types as one split of the input where they are consecutive blocks in order
+        self._in_split: list[int] | None = None
+        self._in_split_keep: list[bool] = []
+        if all(r is not None for r in self._in_ranges) and all(
+                a[0] + a[1] <= b_[0] for a, b_ in zip(self._in_ranges, self._in_ranges[1:])):
+            sizes, keep, pos = [], [], 0
+            for a_, n_ in self._in_ranges:
+                if a_ > pos:
+                    sizes.append(a_ - pos)
+                    keep.append(False)
+                sizes.append(n_)
+                keep.append(True)
+                pos = a_ + n_
+            if pos < self.in_features:
+                sizes.append(self.in_features - pos)
+                keep.append(False)
+            self._in_split, self._in_split_keep = sizes, keep
+
         # Outputs: one block per output type reached by a path; placed by slicing the blocks into runs
         # of consecutive positions and concatenating in position order (one copy), zeros elsewhere.
         pieces: list[tuple[int, int, int, int]] = []  # (position, length, output type or -1, row offset)
@@ -311,6 +367,7 @@ class BiLinear(nn.Module):
                 out.append(chunks[ids[0]] if len(ids) == 1 else torch.cat([chunks[k] for k in ids], 0))
         return out
 
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         lead = x.shape[:-1]
         y = self.forward_t(x.reshape(-1, x.shape[-1]).t().contiguous())
@@ -319,9 +376,32 @@ class BiLinear(nn.Module):
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` on features-first activations: ``(in_features, batch) -> (out_features, batch)``
         (what :class:`~rpp.nn.EMLP` uses inside: no activation is transposed)."""
-        b = xt.shape[1]
         if not self.paths:
-            return xt.new_zeros(self.out_features, b)
+            return xt.new_zeros(self.out_features, xt.shape[1])
+        if not torch.compiler.is_compiling() and kernels.available(xt):
+            return self._forward_fused(xt)
+        return self._forward_autograd(xt)
+
+    def _forward_fused(self, xt: torch.Tensor) -> torch.Tensor:
+        """GEMMs as torch ops around one fused loop for all per-path products (rpp.nn.kernels)."""
+        b = xt.shape[1]
+        if self._in_split is not None:
+            xs = [x_q for x_q, keep in zip(torch.split(xt, self._in_split), self._in_split_keep) if keep]
+        else:
+            xs = [xt.index_select(0, getattr(self, f"in_pos{q}")) for q in range(len(self._in_types))]
+        zs = [(w @ x_q.reshape(m_i, d_i * b)).view(-1, b)
+              for w, x_q, (m_i, d_i) in zip(self.in_weights, xs, self._in_dims)]
+        prods = _PathProducts.apply(self, "p", xt, zs[0] if len(zs) == 1 else torch.cat(zs, 0), None)
+        outs = [(a @ p_k.view(a.shape[1], -1)).view(-1, b) for a, p_k in
+                zip(self.out_weights, torch.split(prods, [nr * d_o for (_, nr), (_, d_o) in
+                                                           zip(self._out_shapes, self._out_dims)]))]
+        parts = [xt.new_zeros(n_, b) if k < 0 else
+                 (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
+        return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+
+    def _forward_autograd(self, xt: torch.Tensor) -> torch.Tensor:
+        """The forward as plain differentiable torch ops (GPU, torch.compile, no C compiler)."""
+        b = xt.shape[1]
         ops = self._operands(xt)
         nq = len(self._in_types)
         z: list[torch.Tensor] = [xt] * len(self.paths)
@@ -349,3 +429,48 @@ class BiLinear(nn.Module):
         return (f"in_features={self.in_features}, out_features={self.out_features}, "
                 f"paths={len(self.paths)}, rank={self.rank}, "
                 f"params={self.weight_in.numel() + self.weight_out.numel()}")
+
+
+
+def _will_execute(t: torch.Tensor | None) -> bool:
+    """Whether the running backward needs a gradient for ``t`` (True when that cannot be told)."""
+    if t is None or not t.requires_grad:
+        return False
+    try:
+        return bool(torch._C._will_engine_execute_node(torch.autograd.graph.get_gradient_edge(t).node))
+    except Exception:  # noqa: BLE001 - private API; computing a gradient nobody reads is only slower
+        return True
+
+
+class _PathProducts(torch.autograd.Function):
+    """The per-path products of a :class:`BiLinear` layer as one fused loop, differentiable to any order.
+
+    ``Psi(x, z, g) = <g, P(x, z)>`` with ``P[c, r, a] = sum_e L(t_c(x))[a, e] z[c, r, e]`` (all paths)
+    is linear in each of ``x``, ``z`` and ``g``. ``apply(layer, slot, x, z, g)`` computes ``Psi``'s
+    gradient in ``slot`` (``"p"``: the products, ``"x"``, ``"z"``) from the other two (``None`` in
+    its own place). The derivative of one slot's value with respect to another slot, applied to an
+    incoming gradient, is that other slot computed with the incoming gradient in place of the
+    first: the backward of this Function is this Function.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, layer: BiLinear, slot: str, x: Any, z: Any, g: Any) -> torch.Tensor:  # type: ignore[override]
+        x, z, g = (None if t is None else t.contiguous() for t in (x, z, g))
+        ctx.layer, ctx.slot = layer, slot
+        ctx.save_for_backward(x, z, g)
+        if slot == "p":
+            return kernels.products(x, layer.path_meta, layer.t_pos, z, layer._p_rows)
+        if slot == "z":
+            return kernels.products_adjoint_z(x, layer.path_meta, layer.t_pos, g, layer._z_rows)
+        return kernels.products_adjoint_t(g, z, layer.path_meta, layer.t_pos, layer.in_features)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> Any:  # type: ignore[override]
+        values = dict(zip(("x", "z", "p"), ctx.saved_tensors))
+        values[ctx.slot] = grad
+        out: list[Any] = [None] * 5
+        for pos, s in ((2, "x"), (3, "z"), (4, "p")):
+            if s == ctx.slot or not ctx.needs_input_grad[pos] or not _will_execute(values[s]):
+                continue
+            out[pos] = _PathProducts.apply(ctx.layer, s, *(None if k == s else values[k] for k in ("x", "z", "p")))
+        return tuple(out)

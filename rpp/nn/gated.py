@@ -94,7 +94,9 @@ class GatedNonlinearity(nn.Module):
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` on features-first activations ``(gated(rep).size(), batch)``."""
-        return torch.sigmoid(xt.index_select(0, self.gates)) * xt[self.num_gates:]
+        # a split, not a slice: its backward concatenates instead of filling a zero buffer per slice
+        _, v = torch.split(xt, [self.num_gates, self.size])
+        return v * torch.sigmoid(xt.index_select(0, self.gates))
 
     def extra_repr(self) -> str:
         return f"size={self.size}, gates={self.num_gates}"
@@ -135,8 +137,9 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         # v * (sigmoid(gate) + g * sigmoid(v)): one sigmoid serves both paths (scalars gate themselves),
         # cheaper than a separate swish under double backward
         s = torch.sigmoid(xt)
-        return xt[self.num_gates:] * torch.addcmul(s.index_select(0, self.gates), self.weight_basic.unsqueeze(1),
-                                                   s[self.num_gates:])
+        _, v = torch.split(xt, [self.num_gates, self.size])
+        _, s_v = torch.split(s, [self.num_gates, self.size])
+        return v * torch.addcmul(s.index_select(0, self.gates), self.weight_basic.unsqueeze(1), s_v)
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         return gaussian_penalty([self.weight_basic], self.basic_prior_var)

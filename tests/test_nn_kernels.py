@@ -1,0 +1,114 @@
+"""The fused bilinear loops (rpp.nn.kernels): exact derivatives to second order, same results as the
+plain torch path, and a clean fallback when they cannot be built."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from rpp.groups import O, S, SO, O2eR3
+from rpp.nn import BiLinear, EMLPH, kernels
+from rpp.nn.gated import gated
+from rpp.reps import V, uniform_rep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(not kernels.available(torch.zeros(1)), reason="no C compiler for the fused loops")
+
+CASES = [(O2eR3(), 20, 1), (O(3), 30, None), (SO(3), 24, 2), (S(4), 16, 1)]
+
+
+@pytest.mark.parametrize("G,ch,rank", CASES, ids=lambda c: str(c))
+def test_fused_bilinear_gradcheck_and_gradgradcheck(G, ch, rank):
+    rep = gated(uniform_rep(ch, G))
+    torch.manual_seed(0)
+    bl = BiLinear(rep, rep, G, rank=rank, dtype=torch.float64)
+    assert bl.paths
+    x = torch.randn(rep.size(), 3, dtype=torch.float64, requires_grad=True)
+
+    def f(x, wi, wo):
+        return bl.forward_t(x)
+
+    args = (x, bl.weight_in, bl.weight_out)
+    assert torch.autograd.gradcheck(f, args)
+    assert torch.autograd.gradgradcheck(f, args)
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 1e-5)])
+@pytest.mark.parametrize("G,ch,rank", CASES, ids=lambda c: str(c))
+def test_fused_matches_plain_ops_to_second_order(G, ch, rank, dtype, tol):
+    """forward, input gradient and the Hamiltonian-style second derivative (d/dparams of a
+    function of the input gradient) agree between the fused loops and plain torch ops."""
+    rep = gated(uniform_rep(ch, G))
+    torch.manual_seed(1)
+    bl = BiLinear(rep, rep, G, rank=rank, dtype=dtype)
+    x = torch.randn(rep.size(), 7, dtype=dtype, requires_grad=True)
+    v = torch.randn(rep.size(), 7, dtype=dtype)
+    results = []
+    for fn in (bl.forward_t, bl._forward_autograd):
+        y = fn(x)
+        (gx,) = torch.autograd.grad(y, x, v, create_graph=True)
+        second = torch.autograd.grad(gx.sin().sum(), [x, bl.weight_in, bl.weight_out])
+        results.append([y, gx, *second])
+    for a, b in zip(*results):
+        scale = max(1.0, float(b.detach().abs().max()))
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol * scale)
+
+
+def test_hnn_training_step_same_with_and_without_kernels(monkeypatch):
+    G = O2eR3()
+    torch.manual_seed(0)
+    model = EMLPH(4 * V, None, G, ch=32, num_layers=2, dtype=torch.float64)
+    z = torch.randn(16, 12, dtype=torch.float64)
+    grads = []
+    for off in ("", "1"):
+        monkeypatch.setenv("RPP_NO_KERNELS", off) if off else monkeypatch.delenv("RPP_NO_KERNELS", raising=False)
+        assert kernels.available(z) is (not off)
+        model.zero_grad()
+        model.dynamics(z, create_graph=True).pow(2).mean().backward()
+        grads.append(torch.cat([(torch.zeros_like(p) if p.grad is None else p.grad).reshape(-1)
+                                for p in model.parameters()]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-10, atol=1e-12)
+
+
+def test_without_a_compiler_falls_back_with_one_warning(tmp_path):
+    code = (
+        "import warnings, torch\n"
+        "warnings.simplefilter('always')\n"
+        "from rpp.groups import O\n"
+        "from rpp.nn import BiLinear, kernels\n"
+        "from rpp.nn.gated import gated\n"
+        "from rpp.reps import uniform_rep\n"
+        "rep = gated(uniform_rep(20, O(3)))\n"
+        "bl = BiLinear(rep, rep, O(3))\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    y = bl(torch.randn(4, rep.size()))\n"
+        "    y2 = bl(torch.randn(4, rep.size()))\n"
+        "msgs = [str(x.message) for x in w if 'fused bilinear kernels unavailable' in str(x.message)]\n"
+        "assert len(msgs) == 1, msgs\n"
+        "assert not kernels.available(torch.zeros(1))\n"
+        "print('ok', tuple(y.shape))\n"
+    )
+    env = dict(os.environ, RPP_CACHE_DIR=str(tmp_path), CC=str(tmp_path / "no-such-cc"), PATH="/nonexistent")
+    env.pop("RPP_NO_KERNELS", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "ok (4, " in out.stdout
+    assert not list((tmp_path / "kernels").glob("*.so")) if (tmp_path / "kernels").exists() else True
+
+
+def test_kernels_are_built_once_into_the_cache(tmp_path):
+    code = "import torch\nfrom rpp.nn import kernels\nprint(kernels.available(torch.zeros(1)))\n"
+    env = dict(os.environ, RPP_CACHE_DIR=str(tmp_path))
+    env.pop("RPP_NO_KERNELS", None)
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
+                             timeout=120)
+        assert out.stdout.strip() == "True", out.stderr
+    libs = list((tmp_path / "kernels").glob("bilinear-*.so"))
+    assert len(libs) == 1
+    assert not list((tmp_path / "kernels").glob("*.tmp"))
