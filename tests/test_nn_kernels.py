@@ -112,3 +112,22 @@ def test_kernels_are_built_once_into_the_cache(tmp_path):
     libs = list((tmp_path / "kernels").glob("bilinear-*.so"))
     assert len(libs) == 1
     assert not list((tmp_path / "kernels").glob("*.tmp"))
+
+
+def test_block_matmul_is_its_own_derivative():
+    from rpp.nn import trilinear
+
+    # two blocks of copies of a 3-dim and a 1-dim rep, a gap in the output, batch 4
+    form = trilinear.BlockMatmul([(0, 2, 3, 3, 0, 0), (6, 4, 2, 1, 9, 8)], in_size=11, out_size=13)
+    torch.manual_seed(0)
+    w = torch.randn(14, dtype=torch.float64, requires_grad=True)
+    x = torch.randn(11, 4, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda w, x: trilinear.apply(form, w, x), (w, x))
+    assert torch.autograd.gradgradcheck(lambda w, x: trilinear.apply(form, w, x), (w, x))
+    y = trilinear.apply(form, w, x)
+    ref = torch.zeros(13, 4, dtype=torch.float64)
+    ref[0:6] = (w[:6].view(2, 3) @ x[0:9].reshape(3, 12)).reshape(6, 4)
+    ref[8:12] = w[6:].view(4, 2) @ x[9:11]
+    torch.testing.assert_close(y, ref)
+    with pytest.raises(ValueError, match="overlap"):
+        trilinear.BlockMatmul([(0, 1, 2, 1, 0, 0), (2, 1, 2, 1, 1, 1)], in_size=4, out_size=2)

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import kernels
+from . import kernels, trilinear
 
 __all__ = ["BiLinear"]
 
@@ -234,23 +234,24 @@ class BiLinear(nn.Module):
             self.register_buffer(f"out_pos{k}", out_types[o].reshape(-1), persistent=False)
         self._in_ranges = [_range(in_types[i].reshape(-1)) for i in self._in_types]
         self._out_ranges = [_range(out_types[o].reshape(-1)) for o in self._out_types]
-        # input types as one split of the input where they are consecutive blocks in order
-        self._in_split: list[int] | None = None
-        self._in_split_keep: list[bool] = []
-        if all(r is not None for r in self._in_ranges) and all(
-                a[0] + a[1] <= b_[0] for a, b_ in zip(self._in_ranges, self._in_ranges[1:])):
-            sizes, keep, pos = [], [], 0
-            for a_, n_ in self._in_ranges:
-                if a_ > pos:
-                    sizes.append(a_ - pos)
-                    keep.append(False)
-                sizes.append(n_)
-                keep.append(True)
-                pos = a_ + n_
-            if pos < self.in_features:
-                sizes.append(self.in_features - pos)
-                keep.append(False)
-            self._in_split, self._in_split_keep = sizes, keep
+        # the fused path needs every input and output type in consecutive positions (EMLP's layouts)
+        self._z_form = self._p_form = self._y_form = None
+        if paths and all(r is not None for r in self._in_ranges + self._out_ranges):
+            offs_in = [0]
+            for a_, b_ in self._in_shapes:
+                offs_in.append(offs_in[-1] + a_ * b_)
+            offs_out = [0]
+            for a_, b_ in self._out_shapes:
+                offs_out.append(offs_out[-1] + a_ * b_)
+            self._z_form = trilinear.BlockMatmul(
+                [(offs_in[q], nr, m_i, d_i, self._in_ranges[q][0], self._z_base[q])
+                 for q, ((nr, m_i), (_, d_i)) in enumerate(zip(self._in_shapes, self._in_dims))],
+                self.in_features, self._z_rows)
+            self._p_form = _Products(self)
+            self._y_form = trilinear.BlockMatmul(
+                [(offs_out[k], m_o, nr, d_o, self._p_base[k], self._out_ranges[k][0])
+                 for k, ((m_o, nr), (_, d_o)) in enumerate(zip(self._out_shapes, self._out_dims))],
+                self._p_rows, self.out_features)
 
         # Outputs: one block per output type reached by a path; placed by slicing the blocks into runs
         # of consecutive positions and concatenating in position order (one copy), zeros elsewhere.
@@ -378,26 +379,16 @@ class BiLinear(nn.Module):
         (what :class:`~rpp.nn.EMLP` uses inside: no activation is transposed)."""
         if not self.paths:
             return xt.new_zeros(self.out_features, xt.shape[1])
-        if not torch.compiler.is_compiling() and kernels.available(xt):
+        if self._y_form is not None and not torch.compiler.is_compiling() and kernels.available(xt):
             return self._forward_fused(xt)
         return self._forward_autograd(xt)
 
     def _forward_fused(self, xt: torch.Tensor) -> torch.Tensor:
-        """GEMMs as torch ops around one fused loop for all per-path products (rpp.nn.kernels)."""
-        b = xt.shape[1]
-        if self._in_split is not None:
-            xs = [x_q for x_q, keep in zip(torch.split(xt, self._in_split), self._in_split_keep) if keep]
-        else:
-            xs = [xt.index_select(0, getattr(self, f"in_pos{q}")) for q in range(len(self._in_types))]
-        zs = [(w @ x_q.reshape(m_i, d_i * b)).view(-1, b)
-              for w, x_q, (m_i, d_i) in zip(self.in_weights, xs, self._in_dims)]
-        prods = _PathProducts.apply(self, "p", xt, zs[0] if len(zs) == 1 else torch.cat(zs, 0), None)
-        outs = [(a @ p_k.view(a.shape[1], -1)).view(-1, b) for a, p_k in
-                zip(self.out_weights, torch.split(prods, [nr * d_o for (_, nr), (_, d_o) in
-                                                           zip(self._out_shapes, self._out_dims)]))]
-        parts = [xt.new_zeros(n_, b) if k < 0 else
-                 (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
-        return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+        """Three autograd nodes (rpp.nn.trilinear): per-type GEMMs in, the fused per-path products
+        (rpp.nn.kernels), per-type GEMMs out."""
+        z = trilinear.apply(self._z_form, self.weight_in, xt)
+        prods = trilinear.apply(self._p_form, xt, z)
+        return trilinear.apply(self._y_form, self.weight_out, prods)
 
     def _forward_autograd(self, xt: torch.Tensor) -> torch.Tensor:
         """The forward as plain differentiable torch ops (GPU, torch.compile, no C compiler)."""
@@ -431,46 +422,17 @@ class BiLinear(nn.Module):
                 f"params={self.weight_in.numel() + self.weight_out.numel()}")
 
 
+class _Products:
+    """The per-path products as a bilinear map of ``(x, z)`` (slots for rpp.nn.trilinear):
+    ``"out"``: P from x and z, ``"a"``: the gradient in x from z and dP, ``"b"``: in z from x and dP."""
 
-def _will_execute(t: torch.Tensor | None) -> bool:
-    """Whether the running backward needs a gradient for ``t`` (True when that cannot be told)."""
-    if t is None or not t.requires_grad:
-        return False
-    try:
-        return bool(torch._C._will_engine_execute_node(torch.autograd.graph.get_gradient_edge(t).node))
-    except Exception:  # noqa: BLE001 - private API; computing a gradient nobody reads is only slower
-        return True
+    def __init__(self, layer: BiLinear) -> None:
+        self.layer = layer
 
-
-class _PathProducts(torch.autograd.Function):
-    """The per-path products of a :class:`BiLinear` layer as one fused loop, differentiable to any order.
-
-    ``Psi(x, z, g) = <g, P(x, z)>`` with ``P[c, r, a] = sum_e L(t_c(x))[a, e] z[c, r, e]`` (all paths)
-    is linear in each of ``x``, ``z`` and ``g``. ``apply(layer, slot, x, z, g)`` computes ``Psi``'s
-    gradient in ``slot`` (``"p"``: the products, ``"x"``, ``"z"``) from the other two (``None`` in
-    its own place). The derivative of one slot's value with respect to another slot, applied to an
-    incoming gradient, is that other slot computed with the incoming gradient in place of the
-    first: the backward of this Function is this Function.
-    """
-
-    @staticmethod
-    def forward(ctx: Any, layer: BiLinear, slot: str, x: Any, z: Any, g: Any) -> torch.Tensor:  # type: ignore[override]
-        x, z, g = (None if t is None else t.contiguous() for t in (x, z, g))
-        ctx.layer, ctx.slot = layer, slot
-        ctx.save_for_backward(x, z, g)
-        if slot == "p":
-            return kernels.products(x, layer.path_meta, layer.t_pos, z, layer._p_rows)
-        if slot == "z":
-            return kernels.products_adjoint_z(x, layer.path_meta, layer.t_pos, g, layer._z_rows)
-        return kernels.products_adjoint_t(g, z, layer.path_meta, layer.t_pos, layer.in_features)
-
-    @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> Any:  # type: ignore[override]
-        values = dict(zip(("x", "z", "p"), ctx.saved_tensors))
-        values[ctx.slot] = grad
-        out: list[Any] = [None] * 5
-        for pos, s in ((2, "x"), (3, "z"), (4, "p")):
-            if s == ctx.slot or not ctx.needs_input_grad[pos] or not _will_execute(values[s]):
-                continue
-            out[pos] = _PathProducts.apply(ctx.layer, s, *(None if k == s else values[k] for k in ("x", "z", "p")))
-        return tuple(out)
+    def compute(self, slot: str, x: Any, z: Any, g: Any) -> torch.Tensor:
+        bl = self.layer
+        if slot == "out":
+            return kernels.products(x, bl.path_meta, bl.t_pos, z, bl._p_rows)
+        if slot == "b":
+            return kernels.products_adjoint_z(x, bl.path_meta, bl.t_pos, g, bl._z_rows)
+        return kernels.products_adjoint_t(g, z, bl.path_meta, bl.t_pos, bl.in_features)

@@ -1,0 +1,145 @@
+"""Bilinear maps differentiated by hand, to every order, as one autograd node each.
+
+A bilinear map ``out = F(a, b)`` defines the trilinear form ``Psi(a, b, g) = <g, F(a, b)>``. Its
+three gradients are ``F(a, b)`` itself (slot ``"out"``), ``dF/da^T g`` (slot ``"a"``, from ``b`` and
+``g``) and ``dF/db^T g`` (slot ``"b"``, from ``a`` and ``g``). Because ``Psi`` is linear in each
+argument, the derivative of any slot's value with respect to another argument, applied to an
+incoming gradient, is that argument's slot computed with the incoming gradient in place of the
+first slot's argument. So one :class:`torch.autograd.Function` that computes "a slot from the
+other two" is its own backward, and double (or higher) backward works with no extra code.
+
+This matters for Hamiltonian networks, whose training step differentiates the network twice:
+:class:`rpp.nn.BiLinear` is three such maps (per-type GEMMs in, fused per-path products, per-type
+GEMMs out), three autograd nodes instead of ~50 ops whose second derivative autograd would
+otherwise build op by op (each slice, concatenation and broadcast adding zero-filled buffers).
+
+A *form* is any object with ``compute(slot, a, b, g) -> Tensor`` (``None`` in the slot's own
+place; every tensor contiguous).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import torch
+
+__all__ = ["BilinearForm", "BlockMatmul", "apply"]
+
+
+class BilinearForm(Protocol):
+    def compute(self, slot: str, a: torch.Tensor | None, b: torch.Tensor | None,
+                g: torch.Tensor | None) -> torch.Tensor: ...
+
+
+def apply(form: BilinearForm, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``F(a, b)`` as one autograd node that is differentiable to every order."""
+    return _Trilinear.apply(form, "out", a, b, None)
+
+
+def _will_execute(t: torch.Tensor | None) -> bool:
+    """Whether the running backward needs a gradient for ``t`` (True when that cannot be told).
+
+    Only asked for leaves (parameters): the gradient of an intermediate tensor is needed whenever it
+    requires one, in practice; a parameter's is not when the backward has ``inputs`` (the input
+    gradient of a Hamiltonian network is ``autograd.grad(H, z)``)."""
+    if t is None or not t.requires_grad:
+        return False
+    if t.grad_fn is not None:
+        return True
+    try:
+        return bool(torch._C._will_engine_execute_node(torch.autograd.graph.get_gradient_edge(t).node))
+    except Exception:  # noqa: BLE001 - private API; computing a gradient nobody reads is only slower
+        return True
+
+
+_SLOTS = ("a", "b", "out")
+
+
+class _Trilinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx: Any, form: BilinearForm, slot: str, a: Any, b: Any, g: Any) -> torch.Tensor:  # type: ignore[override]
+        if a is not None:
+            a = a.contiguous()
+        if b is not None:
+            b = b.contiguous()
+        if g is not None:
+            g = g.contiguous()
+        ctx.form, ctx.slot = form, slot
+        ctx.save_for_backward(a, b, g)
+        return form.compute(slot, a, b, g)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> Any:  # type: ignore[override]
+        vals = list(ctx.saved_tensors)
+        mine = _SLOTS.index(ctx.slot)
+        vals[mine] = grad
+        need = ctx.needs_input_grad
+        out: list[Any] = [None, None, None, None, None]
+        for i in range(3):
+            if i == mine or not need[i + 2] or not _will_execute(vals[i]):
+                continue
+            args = list(vals)
+            args[i] = None
+            out[i + 2] = _Trilinear.apply(ctx.form, _SLOTS[i], *args)
+        return tuple(out)
+
+
+def _tiles(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """``spans`` if they tile ``[0, total)`` in order, else a list that differs from them."""
+    pos, out = 0, []
+    for o, n in spans:
+        out.append((pos, n))
+        pos += n
+    return out
+
+
+class BlockMatmul:
+    """``Y[rows_k] = W_k @ X[cols_k]`` for a few blocks: ``a`` is the flat parameter holding every
+    ``W_k`` (``(p_k, q_k)`` at ``offset_k``), ``b`` the features-first input ``(in_size, batch)``.
+
+    Block ``k`` reads input rows ``[s_k, s_k + q_k d_k)`` as a ``(q_k, d_k batch)`` matrix and writes
+    output rows ``[t_k, t_k + p_k d_k)`` as ``(p_k, d_k batch)``: the layout of ``m`` copies of a
+    ``d``-dimensional representation with the batch innermost. Input ranges must not overlap, nor
+    output ranges; rows no block writes are zero.
+
+    Args:
+        blocks: ``(offset, p, q, d, in_start, out_start)`` per block.
+        in_size, out_size: rows of the input and the output.
+    """
+
+    def __init__(self, blocks: list[tuple[int, int, int, int, int, int]], in_size: int, out_size: int) -> None:
+        self.blocks = [b for b in blocks if b[1] * b[2] > 0]
+        self.in_size, self.out_size = in_size, out_size
+        self.numel = sum(p * q for _, p, q, _, _, _ in self.blocks)
+        if sorted((o, p * q) for o, p, q, _, _, _ in self.blocks) != \
+                [(o, n) for o, n in _tiles(sorted((o, p * q) for o, p, q, _, _, _ in self.blocks))]:
+            raise ValueError("BlockMatmul weights must tile the flat parameter")
+        ins = sorted((s, q * d) for _, _, q, d, s, _ in self.blocks)
+        outs = sorted((t, p * d) for _, p, _, d, _, t in self.blocks)
+        for spans, size in ((ins, in_size), (outs, out_size)):
+            if any(a0 + n0 > a1 for (a0, n0), (a1, _) in zip(spans, spans[1:])) or \
+                    any(a + n > size for a, n in spans):
+                raise ValueError("BlockMatmul blocks overlap or run past the tensor")
+        self.in_covered = sum(n for _, n in ins) == in_size
+        self.out_covered = sum(n for _, n in outs) == out_size
+
+    def compute(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
+        ref = x if x is not None else g
+        cols = ref.shape[1]
+        if slot == "out":
+            y = ref.new_empty(self.out_size, cols) if self.out_covered else ref.new_zeros(self.out_size, cols)
+            for off, p, q, d, s, t in self.blocks:
+                torch.mm(w[off:off + p * q].view(p, q), x[s:s + q * d].view(q, d * cols),
+                         out=y[t:t + p * d].view(p, d * cols))
+            return y
+        if slot == "a":  # dPsi/dW = G X^T per block
+            gw = ref.new_empty(self.numel)
+            for off, p, q, d, s, t in self.blocks:
+                torch.mm(g[t:t + p * d].view(p, d * cols), x[s:s + q * d].view(q, d * cols).t(),
+                         out=gw[off:off + p * q].view(p, q))
+            return gw
+        gx = ref.new_empty(self.in_size, cols) if self.in_covered else ref.new_zeros(self.in_size, cols)
+        for off, p, q, d, s, t in self.blocks:
+            torch.mm(w[off:off + p * q].view(p, q).t(), g[t:t + p * d].view(p, d * cols),
+                     out=gx[s:s + q * d].view(q, d * cols))
+        return gx
