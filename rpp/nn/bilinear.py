@@ -19,7 +19,12 @@ most of emlp's 2-5 s training step. Here ``theta`` is factorised with a per-path
 ``(features, batch)`` so the per-sample products are vectorised over the batch. The only
 per-sample tensors are the products, ``batch * n * r * d_o * d_i`` per path: 0.3M floats in all
 for EMLP(ch=384) on O(3) at batch 500 and the default ``r = 1`` (emlp: 93M), and the layer costs
-about as much as one hidden linear layer. ``rank=None`` takes ``r = min(m_i, m_o)``, which spans
+about as much as one hidden linear layer. On the CPU (float32/float64, a C compiler present) the
+three steps are three autograd nodes that are their own derivatives (:mod:`rpp.nn.trilinear`), the
+products of all paths one fused loop (:mod:`rpp.nn.kernels`): a Hamiltonian network's double
+backward then costs ~15 small GEMMs and 9 loops per layer instead of ~300 torch ops (the pendulum
+HNN step: 4.7x -> 3.1x the same-width MLP). Elsewhere (GPU, ``torch.compile``) the same
+computation runs as plain torch ops. ``rank=None`` takes ``r = min(m_i, m_o)``, which spans
 exactly emlp's family of maps (about 3x the cost of ``r = 1`` at ch=384). Measured on the inertia
 task (O(3), 200 examples, 600 Adam steps, standardised target): at ch=384 ranks 1 and 2 reach test
 MSE 0.015 and 0.014; at ch=128 ranks 1, 2, 4 and full reach 0.17-0.25, and no bilinear layer 0.38-0.50.

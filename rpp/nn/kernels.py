@@ -6,14 +6,14 @@ differentiated twice in a Hamiltonian network's training step, their dispatch ov
 the step. These three loops do all paths of a layer in one call each (the GEMMs around them stay
 torch's). They are a few dozen lines of C, compiled on first use with the system C compiler
 (``$CC``, else ``cc``) into the rpp cache directory (``$RPP_CACHE_DIR`` or ``~/.cache/rpp``, next
-to the basis cache) and loaded with ctypes: about 0.3 s once, no torch headers (which would cost
-~40 s per build through ``torch.utils.cpp_extension``). Without a compiler, with
+to the basis cache) and loaded with ctypes: well under a second, once; no torch headers and no
+ninja, which a ``torch.utils.cpp_extension`` build would need. Without a compiler, with
 ``RPP_NO_KERNELS=1``, or for tensors not on the CPU or not float32/float64, :class:`BiLinear` uses
 plain torch ops instead (same results up to rounding).
 
 Layouts (all row-major, batch innermost, ``B`` columns): ``x`` ``(F, B)``; for path ``p`` with
 metadata ``(n, r, d_o, d_i, t_off, z_row, p_row)``, ``t_pos[t_off + (c*d_o + a)*d_i + e]`` is the
-row of ``x`` holding ``L(t_c)[a, e]``; ``z`` rows ``z_row + (c*r + k)*d_i + e``; ``P`` / ``gp`` rows
+row of ``x`` holding ``M(t_c)[a, e]``; ``z`` rows ``z_row + (c*r + k)*d_i + e``; ``P`` / ``gp`` rows
 ``p_row + (c*r + k)*d_o + a``.
 """
 

@@ -84,6 +84,21 @@ class _Trilinear(torch.autograd.Function):
         return tuple(out)
 
 
+def _pieces(spans: list[tuple[int, int]], size: int) -> tuple[list[int], dict[int, int]]:
+    """Split sizes covering ``[0, size)`` with the (sorted, disjoint) ``spans`` and the gaps between
+    them, and the piece index of each span's start."""
+    sizes, index, pos = [], {}, 0
+    for a, n in spans:
+        if a > pos:
+            sizes.append(a - pos)
+        index[a] = len(sizes)
+        sizes.append(n)
+        pos = a + n
+    if pos < size:
+        sizes.append(size - pos)
+    return sizes, index
+
+
 def _tiles(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
     """``spans`` if they tile ``[0, total)`` in order, else a list that differs from them."""
     pos, out = 0, []
@@ -122,24 +137,33 @@ class BlockMatmul:
                 raise ValueError("BlockMatmul blocks overlap or run past the tensor")
         self.in_covered = sum(n for _, n in ins) == in_size
         self.out_covered = sum(n for _, n in outs) == out_size
+        self.blocks.sort(key=lambda b: b[0])
+        self._w_sizes = [p * q for _, p, q, _, _, _ in self.blocks]
+        self._in_sizes, in_piece = _pieces(ins, in_size)
+        self._out_sizes, out_piece = _pieces(outs, out_size)
+        # per block (in weight order): view shape and the indices of its input and output pieces
+        self._views = [(p, q, d, in_piece[s], out_piece[t]) for _, p, q, d, s, t in self.blocks]
 
     def compute(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
         ref = x if x is not None else g
         cols = ref.shape[1]
+        # one split per operand (a slice per block would be a torch call each)
+        ws = w.split(self._w_sizes) if w is not None else None
         if slot == "out":
             y = ref.new_empty(self.out_size, cols) if self.out_covered else ref.new_zeros(self.out_size, cols)
-            for off, p, q, d, s, t in self.blocks:
-                torch.mm(w[off:off + p * q].view(p, q), x[s:s + q * d].view(q, d * cols),
-                         out=y[t:t + p * d].view(p, d * cols))
+            xs, ys = x.split(self._in_sizes), y.split(self._out_sizes)
+            for (p, q, d, i, o), wk in zip(self._views, ws):
+                torch.mm(wk.view(p, q), xs[i].view(q, d * cols), out=ys[o].view(p, d * cols))
             return y
+        gs = g.split(self._out_sizes)
         if slot == "a":  # dPsi/dW = G X^T per block
             gw = ref.new_empty(self.numel)
-            for off, p, q, d, s, t in self.blocks:
-                torch.mm(g[t:t + p * d].view(p, d * cols), x[s:s + q * d].view(q, d * cols).t(),
-                         out=gw[off:off + p * q].view(p, q))
+            xs = x.split(self._in_sizes)
+            for (p, q, d, i, o), gwk in zip(self._views, gw.split(self._w_sizes)):
+                torch.mm(gs[o].view(p, d * cols), xs[i].view(q, d * cols).t(), out=gwk.view(p, q))
             return gw
         gx = ref.new_empty(self.in_size, cols) if self.in_covered else ref.new_zeros(self.in_size, cols)
-        for off, p, q, d, s, t in self.blocks:
-            torch.mm(w[off:off + p * q].view(p, q).t(), g[t:t + p * d].view(p, d * cols),
-                     out=gx[s:s + q * d].view(q, d * cols))
+        gxs = gx.split(self._in_sizes)
+        for (p, q, d, i, o), wk in zip(self._views, ws):
+            torch.mm(wk.view(p, q).t(), gs[o].view(p, d * cols), out=gxs[i].view(q, d * cols))
         return gx
