@@ -131,3 +131,16 @@ def test_block_matmul_is_its_own_derivative():
     torch.testing.assert_close(y, ref)
     with pytest.raises(ValueError, match="overlap"):
         trilinear.BlockMatmul([(0, 1, 2, 1, 0, 0), (2, 1, 2, 1, 1, 1)], in_size=4, out_size=2)
+
+
+def test_block_matmul_reads_views_with_a_storage_offset():
+    from rpp.nn import trilinear
+
+    form = trilinear.BlockMatmul([(0, 2, 3, 3, 0, 0), (6, 4, 2, 1, 9, 8)], in_size=11, out_size=13)
+    torch.manual_seed(0)
+    big_w, big_x = torch.randn(20, dtype=torch.float64), torch.randn(15, 4, dtype=torch.float64)
+    w, x = big_w[3:17], big_x[2:13]  # contiguous views that do not start their storage
+    torch.testing.assert_close(form.compute("out", w, x, None), form.compute("out", w.clone(), x.clone(), None))
+    g = torch.randn(16, 4, dtype=torch.float64)[3:]
+    torch.testing.assert_close(form.compute("a", None, x, g), form.compute("a", None, x.clone(), g.clone()))
+    torch.testing.assert_close(form.compute("b", w, None, g), form.compute("b", w.clone(), None, g.clone()))

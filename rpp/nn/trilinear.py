@@ -84,21 +84,6 @@ class _Trilinear(torch.autograd.Function):
         return tuple(out)
 
 
-def _pieces(spans: list[tuple[int, int]], size: int) -> tuple[list[int], dict[int, int]]:
-    """Split sizes covering ``[0, size)`` with the (sorted, disjoint) ``spans`` and the gaps between
-    them, and the piece index of each span's start."""
-    sizes, index, pos = [], {}, 0
-    for a, n in spans:
-        if a > pos:
-            sizes.append(a - pos)
-        index[a] = len(sizes)
-        sizes.append(n)
-        pos = a + n
-    if pos < size:
-        sizes.append(size - pos)
-    return sizes, index
-
-
 def _tiles(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
     """``spans`` if they tile ``[0, total)`` in order, else a list that differs from them."""
     pos, out = 0, []
@@ -137,33 +122,32 @@ class BlockMatmul:
                 raise ValueError("BlockMatmul blocks overlap or run past the tensor")
         self.in_covered = sum(n for _, n in ins) == in_size
         self.out_covered = sum(n for _, n in outs) == out_size
-        self.blocks.sort(key=lambda b: b[0])
-        self._w_sizes = [p * q for _, p, q, _, _, _ in self.blocks]
-        self._in_sizes, in_piece = _pieces(ins, in_size)
-        self._out_sizes, out_piece = _pieces(outs, out_size)
-        # per block (in weight order): view shape and the indices of its input and output pieces
-        self._views = [(p, q, d, in_piece[s], out_piece[t]) for _, p, q, d, s, t in self.blocks]
 
     def compute(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
+        # Blocks are read and written as strided views of the (contiguous) operands: one call per
+        # view, which is most of this function's cost at these sizes (as_strided offsets are absolute)
         ref = x if x is not None else g
         cols = ref.shape[1]
-        # one split per operand (a slice per block would be a torch call each)
-        ws = w.split(self._w_sizes) if w is not None else None
         if slot == "out":
             y = ref.new_empty(self.out_size, cols) if self.out_covered else ref.new_zeros(self.out_size, cols)
-            xs, ys = x.split(self._in_sizes), y.split(self._out_sizes)
-            for (p, q, d, i, o), wk in zip(self._views, ws):
-                torch.mm(wk.view(p, q), xs[i].view(q, d * cols), out=ys[o].view(p, d * cols))
+            w0, x0, y0 = w.storage_offset(), x.storage_offset(), y.storage_offset()
+            for off, p, q, d, s, t in self.blocks:
+                n = d * cols
+                torch.mm(w.as_strided((p, q), (q, 1), w0 + off), x.as_strided((q, n), (n, 1), x0 + s * cols),
+                         out=y.as_strided((p, n), (n, 1), y0 + t * cols))
             return y
-        gs = g.split(self._out_sizes)
         if slot == "a":  # dPsi/dW = G X^T per block
             gw = ref.new_empty(self.numel)
-            xs = x.split(self._in_sizes)
-            for (p, q, d, i, o), gwk in zip(self._views, gw.split(self._w_sizes)):
-                torch.mm(gs[o].view(p, d * cols), xs[i].view(q, d * cols).t(), out=gwk.view(p, q))
+            g0, x0, w0 = g.storage_offset(), x.storage_offset(), gw.storage_offset()
+            for off, p, q, d, s, t in self.blocks:
+                n = d * cols
+                torch.mm(g.as_strided((p, n), (n, 1), g0 + t * cols), x.as_strided((n, q), (1, n), x0 + s * cols),
+                         out=gw.as_strided((p, q), (q, 1), w0 + off))
             return gw
         gx = ref.new_empty(self.in_size, cols) if self.in_covered else ref.new_zeros(self.in_size, cols)
-        gxs = gx.split(self._in_sizes)
-        for (p, q, d, i, o), wk in zip(self._views, ws):
-            torch.mm(wk.view(p, q).t(), gs[o].view(p, d * cols), out=gxs[i].view(q, d * cols))
+        w0, g0, x0 = w.storage_offset(), g.storage_offset(), gx.storage_offset()
+        for off, p, q, d, s, t in self.blocks:
+            n = d * cols
+            torch.mm(w.as_strided((q, p), (1, q), w0 + off), g.as_strided((p, n), (n, 1), g0 + t * cols),
+                     out=gx.as_strided((q, n), (n, 1), x0 + s * cols))
         return gx
