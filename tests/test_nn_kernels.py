@@ -144,3 +144,24 @@ def test_block_matmul_reads_views_with_a_storage_offset():
     g = torch.randn(16, 4, dtype=torch.float64)[3:]
     torch.testing.assert_close(form.compute("a", None, x, g), form.compute("a", None, x.clone(), g.clone()))
     torch.testing.assert_close(form.compute("b", w, None, g), form.compute("b", w.clone(), None, g.clone()))
+
+
+def test_parameter_gradients_still_flow_after_moving_the_model(monkeypatch):
+    """The fused nodes remember each parameter's gradient node; after .double() (new parameter
+    tensors) a step must still produce every gradient, equal to the plain-ops path."""
+    G = O2eR3()
+    torch.manual_seed(0)
+    model = EMLPH(4 * V, None, G, ch=32, num_layers=2)
+    z = torch.randn(16, 12)
+    model.dynamics(z, create_graph=True).pow(2).mean().backward()
+    model = model.double()
+    z = z.double()
+    grads = []
+    for off in ("", "1"):
+        monkeypatch.setenv("RPP_NO_KERNELS", off) if off else monkeypatch.delenv("RPP_NO_KERNELS", raising=False)
+        model.zero_grad(set_to_none=True)
+        model.dynamics(z, create_graph=True).pow(2).mean().backward()
+        bl = model.network[0].bilinear
+        assert bl.weight_in.grad is not None and bl.weight_out.grad is not None
+        grads.append(torch.cat([bl.weight_in.grad, bl.weight_out.grad]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-10, atol=1e-12)

@@ -36,18 +36,24 @@ def apply(form: BilinearForm, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return _Trilinear.apply(form, "out", a, b, None)
 
 
-def _will_execute(t: torch.Tensor | None) -> bool:
+def _will_execute(t: torch.Tensor | None, form: Any, slot: int) -> bool:
     """Whether the running backward needs a gradient for ``t`` (True when that cannot be told).
 
     Only asked for leaves (parameters): the gradient of an intermediate tensor is needed whenever it
     requires one, in practice; a parameter's is not when the backward has ``inputs`` (the input
-    gradient of a Hamiltonian network is ``autograd.grad(H, z)``)."""
+    gradient of a Hamiltonian network is ``autograd.grad(H, z)``). A leaf's gradient node is found
+    through a view, which costs more than the rest of a backward here, so the form keeps the node of
+    the last leaf seen in each slot (holding it keeps it the leaf's node; one per slot and form)."""
     if t is None or not t.requires_grad:
         return False
     if t.grad_fn is not None:
         return True
     try:
-        return bool(torch._C._will_engine_execute_node(torch.autograd.graph.get_gradient_edge(t).node))
+        cache = form.__dict__.setdefault("_accumulate_grad", {})
+        node = cache.get(slot)
+        if node is None or node.variable is not t:
+            node = cache[slot] = torch.autograd.graph.get_gradient_edge(t).node
+        return bool(torch._C._will_engine_execute_node(node))
     except Exception:  # noqa: BLE001 - private API; computing a gradient nobody reads is only slower
         return True
 
@@ -76,7 +82,7 @@ class _Trilinear(torch.autograd.Function):
         need = ctx.needs_input_grad
         out: list[Any] = [None, None, None, None, None]
         for i in range(3):
-            if i == mine or not need[i + 2] or not _will_execute(vals[i]):
+            if i == mine or not need[i + 2] or not _will_execute(vals[i], ctx.form, i):
                 continue
             args = list(vals)
             args[i] = None
