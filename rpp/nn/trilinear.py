@@ -43,7 +43,9 @@ def _will_execute(t: torch.Tensor | None, form: Any, slot: int) -> bool:
     requires one, in practice; a parameter's is not when the backward has ``inputs`` (the input
     gradient of a Hamiltonian network is ``autograd.grad(H, z)``). A leaf's gradient node is found
     through a view, which costs more than the rest of a backward here, so the form keeps the node of
-    the last leaf seen in each slot (holding it keeps it the leaf's node; one per slot and form)."""
+    the last leaf seen in each slot (one per slot and form). A cached node can only be stale (after
+    ``.double()``, say, the leaf gets a new one), which would read as "not needed": so "not needed"
+    is always confirmed with a fresh lookup, and only "needed" is answered from the cache."""
     if t is None or not t.requires_grad:
         return False
     if t.grad_fn is not None:
@@ -51,8 +53,9 @@ def _will_execute(t: torch.Tensor | None, form: Any, slot: int) -> bool:
     try:
         cache = form.__dict__.setdefault("_accumulate_grad", {})
         node = cache.get(slot)
-        if node is None or node.variable is not t:
-            node = cache[slot] = torch.autograd.graph.get_gradient_edge(t).node
+        if node is not None and node.variable is t and torch._C._will_engine_execute_node(node):
+            return True
+        node = cache[slot] = torch.autograd.graph.get_gradient_edge(t).node
         return bool(torch._C._will_engine_execute_node(node))
     except Exception:  # noqa: BLE001 - private API; computing a gradient nobody reads is only slower
         return True
