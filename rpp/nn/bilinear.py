@@ -209,54 +209,7 @@ class BiLinear(nn.Module):
         self.register_buffer("in_index", torch.cat(gathered) if gathered else torch.zeros(0, dtype=torch.long),
                              persistent=False)
 
-        # Metadata of the fused loops (rpp.nn.kernels): z rows grouped by input type, product rows by
-        # output type, and where each path's L(t_n) entries live in the input.
-        z_base, off = [], 0
-        for (m_i, d_i), rows in zip(self._in_dims, self._in_rows):
-            z_base.append(off)
-            off += sum(rows) * d_i
-        self._z_rows = off
-        self._out_dims = [tuple(out_types[o].shape) for o in self._out_types]  # (m_o, d_o)
-        p_base, off = [], 0
-        for (m_o, d_o), cols in zip(self._out_dims, self._out_cols):
-            p_base.append(off)
-            off += sum(cols) * d_o
-        self._p_rows = off
-        meta_rows, t_off = [], 0
-        for j, p in enumerate(paths):
-            q, k = self._path_in[j], self._path_out[j]
-            zr = z_base[q] + sum(self._in_rows[q][:self._in_paths[q].index(j)]) * p.d_i
-            pr = p_base[k] + sum(self._out_cols[k][:self._out_paths[k].index(j)]) * p.d_o
-            meta_rows.append([p.n, p.r, p.d_o, p.d_i, t_off, zr, pr])
-            t_off += p.n * p.d_o * p.d_i
-        self._z_base, self._p_base = z_base, p_base
-        self.register_buffer("path_meta", torch.tensor(meta_rows, dtype=torch.long).reshape(-1, 7), persistent=False)
-        self.register_buffer("t_pos", torch.cat([t for t, _ in self._path_index]) if paths else
-                             torch.zeros(0, dtype=torch.long), persistent=False)
-        for q, i in enumerate(self._in_types):
-            self.register_buffer(f"in_pos{q}", in_types[i].reshape(-1), persistent=False)
-        for k, o in enumerate(self._out_types):
-            self.register_buffer(f"out_pos{k}", out_types[o].reshape(-1), persistent=False)
-        self._in_ranges = [_range(in_types[i].reshape(-1)) for i in self._in_types]
-        self._out_ranges = [_range(out_types[o].reshape(-1)) for o in self._out_types]
-        # the fused path needs every input and output type in consecutive positions (EMLP's layouts)
-        self._z_form = self._p_form = self._y_form = None
-        if paths and all(r is not None for r in self._in_ranges + self._out_ranges):
-            offs_in = [0]
-            for a_, b_ in self._in_shapes:
-                offs_in.append(offs_in[-1] + a_ * b_)
-            offs_out = [0]
-            for a_, b_ in self._out_shapes:
-                offs_out.append(offs_out[-1] + a_ * b_)
-            self._z_form = trilinear.BlockMatmul(
-                [(offs_in[q], nr, m_i, d_i, self._in_ranges[q][0], self._z_base[q])
-                 for q, ((nr, m_i), (_, d_i)) in enumerate(zip(self._in_shapes, self._in_dims))],
-                self.in_features, self._z_rows)
-            self._p_form = _Products(self)
-            self._y_form = trilinear.BlockMatmul(
-                [(offs_out[k], m_o, nr, d_o, self._p_base[k], self._out_ranges[k][0])
-                 for k, ((m_o, nr), (_, d_o)) in enumerate(zip(self._out_shapes, self._out_dims))],
-                self._p_rows, self.out_features)
+        self._build_fused(in_types, out_types)
 
         # Outputs: one block per output type reached by a path; placed by slicing the blocks into runs
         # of consecutive positions and concatenating in position order (one copy), zeros elsewhere.
@@ -275,6 +228,53 @@ class BiLinear(nn.Module):
         pieces.sort()
         self._out_pieces = [(n_, k, off) for _, n_, k, off in pieces]
         self.reset_parameters()
+
+    def _build_fused(self, in_types: dict[Any, torch.Tensor], out_types: dict[Any, torch.Tensor]) -> None:
+        """Metadata of the fast path (three rpp.nn.trilinear nodes around the rpp.nn.kernels loops):
+        z rows grouped by input type, product rows by output type, and where each path's M(t_n)
+        entries live in the input."""
+        z_base, off = [], 0
+        for (m_i, d_i), rows in zip(self._in_dims, self._in_rows):
+            z_base.append(off)
+            off += sum(rows) * d_i
+        self._z_rows = off
+        self._out_dims = [tuple(out_types[o].shape) for o in self._out_types]  # (m_o, d_o)
+        p_base, off = [], 0
+        for (m_o, d_o), cols in zip(self._out_dims, self._out_cols):
+            p_base.append(off)
+            off += sum(cols) * d_o
+        self._p_rows = off
+        meta_rows, t_off = [], 0
+        for j, p in enumerate(self.paths):
+            q, k = self._path_in[j], self._path_out[j]
+            zr = z_base[q] + sum(self._in_rows[q][:self._in_paths[q].index(j)]) * p.d_i
+            pr = p_base[k] + sum(self._out_cols[k][:self._out_paths[k].index(j)]) * p.d_o
+            meta_rows.append([p.n, p.r, p.d_o, p.d_i, t_off, zr, pr])
+            t_off += p.n * p.d_o * p.d_i
+        self._z_base, self._p_base = z_base, p_base
+        self.register_buffer("path_meta", torch.tensor(meta_rows, dtype=torch.long).reshape(-1, 7), persistent=False)
+        self.register_buffer("t_pos", torch.cat([t for t, _ in self._path_index]) if self.paths else
+                             torch.zeros(0, dtype=torch.long), persistent=False)
+        self._in_ranges = [_range(in_types[i].reshape(-1)) for i in self._in_types]
+        self._out_ranges = [_range(out_types[o].reshape(-1)) for o in self._out_types]
+        # the fused path needs every input and output type in consecutive positions (EMLP's layouts)
+        self._z_form = self._p_form = self._y_form = None
+        if self.paths and all(r is not None for r in self._in_ranges + self._out_ranges):
+            offs_in = [0]
+            for a_, b_ in self._in_shapes:
+                offs_in.append(offs_in[-1] + a_ * b_)
+            offs_out = [0]
+            for a_, b_ in self._out_shapes:
+                offs_out.append(offs_out[-1] + a_ * b_)
+            self._z_form = trilinear.BlockMatmul(
+                [(offs_in[q], nr, m_i, d_i, self._in_ranges[q][0], self._z_base[q])
+                 for q, ((nr, m_i), (_, d_i)) in enumerate(zip(self._in_shapes, self._in_dims))],
+                self.in_features, self._z_rows)
+            self._p_form = _Products(self)
+            self._y_form = trilinear.BlockMatmul(
+                [(offs_out[k], m_o, nr, d_o, self._p_base[k], self._out_ranges[k][0])
+                 for k, ((m_o, nr), (_, d_o)) in enumerate(zip(self._out_shapes, self._out_dims))],
+                self._p_rows, self.out_features)
 
     @property
     def in_weights(self) -> list[torch.Tensor]:
