@@ -3,7 +3,9 @@
 ``GROUPS``: list of (id, group). ``PAPER``: dict name -> (group, rep_in, rep_out) for the paper's tasks
 (inertia, pendulum, MuJoCo state -> action layouts). MuJoCo reps use a contiguous *canonical* layout;
 ``MUJOCO_OBS_ORDER[name]`` gives the observation indices in that order (obs[..., order] has the rep's
-layout). See /work/shared/notes/mujoco.md: Hopper/HalfCheetah mirrors are soft (not exact) symmetries.
+layout). tests/test_mujoco_symmetries.py checks them against the v5 simulators: Walker2d's leg swap,
+Swimmer's y-mirror and Ant's Z4 commute with one step to ~1e-16; Hopper's and HalfCheetah's mirrors
+and Swimmer's joint swap are soft (median one-step error 0.8, 0.3, 0.25). Humanoid is not checked.
 """
 from __future__ import annotations
 
