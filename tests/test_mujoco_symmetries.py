@@ -90,3 +90,18 @@ def test_soft_symmetries_do_not(name, generator):
     """Hopper's and HalfCheetah's front/back mirrors and Swimmer's front/back joint swap are the
     paper's *soft* symmetries: far from commuting with the dynamics (what RPP is for)."""
     assert np.median(one_step_errors(name, generator)) > 1e-3
+
+
+def test_humanoid_rotation_acts_on_the_root_matrix_from_the_left():
+    """A world rotation Rz maps the body-to-world matrix M to Rz M (not Rz M Rz^T): in row-major
+    order, rho = Rz (x) I on the nine matrix entries, and the world velocity rotates with Rz."""
+    G, rep_in, _ = MUJOCO["Humanoid"]
+    g = torch.as_tensor(G.samples(1, generator=0)[0], dtype=torch.float64)
+    rho = torch.as_tensor(rep_in.rho(g), dtype=torch.float64)
+    M = torch.linalg.qr(torch.randn(3, 3, dtype=torch.float64))[0]
+    s = torch.zeros(50, dtype=torch.float64)
+    s[1:10] = M.reshape(-1)
+    s[27:30] = torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
+    out = rho @ s
+    torch.testing.assert_close(out[1:10].reshape(3, 3), g @ M)
+    torch.testing.assert_close(out[27:30], g @ s[27:30])

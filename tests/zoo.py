@@ -5,7 +5,8 @@
 ``MUJOCO_OBS_ORDER[name]`` gives the observation indices in that order (obs[..., order] has the rep's
 layout). tests/test_mujoco_symmetries.py checks them against the v5 simulators: Walker2d's leg swap,
 Swimmer's y-mirror and Ant's Z4 commute with one step to ~1e-16; Hopper's and HalfCheetah's mirrors
-and Swimmer's joint swap are soft (median one-step error 0.8, 0.3, 0.25). Humanoid is not checked.
+and Swimmer's joint swap are soft (median one-step error 0.8, 0.3, 0.25). Humanoid is not checked
+in the simulator (its 50-dim state needs the quaternion -> matrix map of the experiment).
 """
 from __future__ import annotations
 
@@ -81,9 +82,13 @@ def _mujoco():
     A = ant_group()
     hips, ank, plane = BlockV(A, 0), BlockV(A, 1), BlockV(A, 2)
     out["Ant"] = (A, 5 * Scalar(A) + 3 * plane + hips + ank + hips + ank, hips + ank)
-    # Humanoid-v5 (50): z S, root rotation matrix V(x)V, 17 joints S, world velocity V, 3 body ang vel S, 17 joint vels S
+    # Humanoid-v5 (50): z S, root rotation matrix (row-major), 17 joints S, world velocity V, 3 body ang
+    # vel S, 17 joint vels S. A world rotation Rz maps the body-to-world matrix M to Rz M: its columns
+    # are vectors, V (x) 3 Scalars in row-major order (rho = Rz (x) I). V (x) V (Rz M Rz^T, session 1's
+    # version) also rotates the body frame, which is not a symmetry of the robot.
     H = SO2eR3()
-    out["Humanoid"] = (H, Scalar(H) + V(H) * V(H) + 17 * Scalar(H) + V(H) + 3 * Scalar(H) + 17 * Scalar(H), 17 * Scalar(H))
+    out["Humanoid"] = (H, Scalar(H) + V(H) * (3 * Scalar(H)) + 17 * Scalar(H) + V(H) + 3 * Scalar(H)
+                       + 17 * Scalar(H), 17 * Scalar(H))
     return out
 
 
