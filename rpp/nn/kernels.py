@@ -22,8 +22,10 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings
@@ -107,7 +109,8 @@ def _cache_dir() -> str:
 
 
 def _build() -> ctypes.CDLL:
-    digest = hashlib.sha256(_SOURCE.encode()).hexdigest()[:16]
+    # one library per source and platform (a cache directory may be shared by several machines)
+    digest = hashlib.sha256(f"{_SOURCE}{sys.platform}{platform.machine()}".encode()).hexdigest()[:16]
     path = os.path.join(_cache_dir(), f"bilinear-{digest}.so")
     if not os.path.exists(path):
         cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
