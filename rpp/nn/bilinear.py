@@ -22,8 +22,8 @@ for EMLP(ch=384) on O(3) at batch 500 and the default ``r = 1`` (emlp: 93M), and
 about as much as one hidden linear layer. On the CPU (float32/float64, a C compiler present) the
 three steps are three autograd nodes that are their own derivatives (:mod:`rpp.nn.trilinear`), the
 products of all paths one fused loop (:mod:`rpp.nn.kernels`): a Hamiltonian network's double
-backward then costs ~15 small GEMMs and 9 loops per layer instead of ~300 torch ops (the pendulum
-HNN step: 4.7x -> 3.1x the same-width MLP). Elsewhere (GPU, ``torch.compile``) the same
+backward then costs ~20 autograd nodes per layer (~50 small GEMMs, 9 loops) instead of ~300 torch
+ops, and the pendulum HNN training step 2.85x the same-width MLP's instead of 3.7x. Elsewhere (GPU, ``torch.compile``) the same
 computation runs as plain torch ops. ``rank=None`` takes ``r = min(m_i, m_o)``, which spans
 exactly emlp's family of maps (about 3x the cost of ``r = 1`` at ch=384). Measured on the inertia
 task (O(3), 200 examples, 600 Adam steps, standardised target): at ch=384 ranks 1 and 2 reach test
