@@ -120,12 +120,45 @@ def is_sqlite(engine_or_conn) -> bool:
 _ENGINES: dict[str, Engine] = {}
 
 
-def engine(url: str | None = None, *, create: bool = True) -> Engine:
-    """A cached engine for ``url`` with the schema created (``create``) and checked reachable."""
+def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = False) -> Engine:
+    """A cached engine for ``url`` with the schema created (``create``) and checked reachable.
+
+    ``readers_ok``: for commands that only read (status, logs, results). An SQLite file that cannot
+    be opened for writing (a read-only or immutable directory, a copied results.db) is then opened
+    read-only; when SQLite cannot keep its WAL index there either, and no write-ahead log is left
+    beside the file (so the file alone is the whole database), as an immutable file.
+    """
     url = resolve_url(url)
     key = f"{os.getpid()}:{url}"
     if key in _ENGINES:
         return _ENGINES[key]
+    try:
+        return _engine(url, key, create)
+    except DatabaseError:
+        if not readers_ok:
+            raise
+        sa_url = sa.engine.make_url(url)
+        db = sa_url.database if sa_url.get_backend_name() == "sqlite" else None
+        if not db or db == ":memory:" or not Path(db).is_file():
+            raise
+        for flags in ("mode=ro", "immutable=1"):
+            if flags == "immutable=1" and Path(f"{db}-wal").exists() and Path(f"{db}-wal").stat().st_size:
+                break  # the log holds part of the database: the file alone would be out of date
+            eng = sa.create_engine(f"sqlite:///file:{Path(db).resolve()}?{flags}&uri=true",
+                                   connect_args={"timeout": 60})
+            _sqlite_setup(eng, read_only=True)
+            try:
+                with read(eng) as conn:
+                    conn.execute(sa.text("SELECT count(*) FROM jobs"))
+            except (sa.exc.SQLAlchemyError, sqlite3.Error):  # raw errors can come out of the BEGIN hook
+                eng.dispose()
+                continue
+            _ENGINES[key] = eng
+            return eng
+        raise
+
+
+def _engine(url: str, key: str, create: bool) -> Engine:
     try:
         sa_url = sa.engine.make_url(url)
     except sa.exc.ArgumentError as e:
@@ -165,14 +198,15 @@ def _first_line(e: BaseException) -> str:
     return text[0] if text else type(orig).__name__
 
 
-def _sqlite_setup(eng: Engine) -> None:
+def _sqlite_setup(eng: Engine, read_only: bool = False) -> None:
     @event.listens_for(eng, "connect")
     def _on_connect(dbapi_conn, _record):
         dbapi_conn.isolation_level = None  # we issue BEGIN ourselves
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA busy_timeout = 60000")
-        cur.execute("PRAGMA journal_mode = WAL")
-        cur.execute("PRAGMA synchronous = NORMAL")
+        if not read_only:  # setting the journal mode writes
+            cur.execute("PRAGMA journal_mode = WAL")
+            cur.execute("PRAGMA synchronous = NORMAL")
         cur.execute("PRAGMA foreign_keys = ON")
         cur.close()
 

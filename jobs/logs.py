@@ -21,7 +21,7 @@ def main() -> int:
     ap.add_argument("--follow", "-f", action="store_true", help="keep printing while the job runs")
     ap.add_argument("--attempt", type=int, help="only this attempt")
     args = ap.parse_args()
-    eng = engine(args.db)
+    eng = engine(args.db, readers_ok=True)
     last_id, attempt = 0, None
     while True:
         with read(eng) as conn:

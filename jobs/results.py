@@ -21,7 +21,7 @@ def jobs(db: str | None = None, grid: str | list[str] | None = None) -> pd.DataF
     and each summary metric as a ``summary.KEY`` column."""
     q = sa.select(*(jobs_table.c[c] for c in _JOB_COLUMNS)).order_by(jobs_table.c.id)
     q = _where_grid(q, grid)
-    with read(engine(db)) as conn:
+    with read(engine(db, readers_ok=True)) as conn:
         rows = [dict(r._mapping) for r in conn.execute(q)]
     df = pd.DataFrame(rows, columns=_JOB_COLUMNS)
     cfg = pd.DataFrame([r["config"] or {} for r in rows], index=df.index)
@@ -44,7 +44,7 @@ def metrics(db: str | None = None, grid: str | list[str] | None = None, keys: li
     if keys is not None:
         q = q.where(metrics_table.c.key.in_(list(keys)))
     q = q.order_by(metrics_table.c.job_id, metrics_table.c.key, metrics_table.c.step)
-    with read(engine(db)) as conn:
+    with read(engine(db, readers_ok=True)) as conn:
         m = pd.DataFrame(conn.execute(q).all(), columns=["job_id", "key", "step", "value", "wall"])
     drop = [c for c in info.columns if c.startswith("summary") or c in ("error", "created", "started", "finished", "worker")]
     return m.merge(info.drop(columns=drop), on="job_id", how="left")

@@ -68,7 +68,7 @@ def main() -> int:
     ap = cli.parser("jobs.status", __doc__)
     ap.add_argument("--grid", help="only this grid")
     args = ap.parse_args()
-    print(report(engine(args.db), args.grid))
+    print(report(engine(args.db, readers_ok=True), args.grid))
     return 0
 
 

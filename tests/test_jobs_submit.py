@@ -150,6 +150,33 @@ def _unusable_dbs(tmp_path):
             yield "sqlite_immutable_dir", f"sqlite:///{ro}", "cannot use database"
 
 
+def test_status_reads_a_database_in_an_immutable_directory(tmp_path):
+    """Readers open an SQLite file they cannot write read-only (as immutable when no WAL is left
+    beside it); writers still fail with one line."""
+    if not shutil.which("chattr"):
+        pytest.skip("chattr not available")
+    ro = tmp_path / "ro" / "results.db"
+    ro.parent.mkdir()
+    h = JobsHarness(f"sqlite:///{ro}", tmp_path)
+    h.submit(h.grid("g"))
+    g2 = h.grid("g2")
+    forget_engines(h.url)
+    if subprocess.run(["chattr", "+i", str(ro), str(ro.parent)], capture_output=True).returncode != 0:
+        pytest.skip("cannot make the directory immutable here")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    try:
+        r = subprocess.run([sys.executable, "-m", "jobs.status", "--db", h.url], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert "g" in r.stdout and "queued" in r.stdout
+        r = subprocess.run([sys.executable, "-m", "jobs.submit", str(g2), "--db", h.url], env=env,
+                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 1
+        assert_one_clean_line(r.stderr, "jobs.submit: error:", "cannot use database")
+    finally:
+        subprocess.run(["chattr", "-i", str(ro.parent), str(ro)], capture_output=True)
+
+
 def test_unusable_database_one_line_no_traceback(tmp_path):
     grid = tmp_path / "g.yaml"
     grid.write_text("name: other\nexperiment: selftest\n")
@@ -158,7 +185,10 @@ def test_unusable_database_one_line_no_traceback(tmp_path):
     try:
         for case, url, needle in _unusable_dbs(tmp_path):
             seen.append(case)
-            for cmd in (["jobs.submit", str(grid)], ["jobs.status"], ["jobs.worker", "--until-empty"]):
+            cmds = [["jobs.submit", str(grid)], ["jobs.worker", "--until-empty"]]
+            if case != "sqlite_immutable_dir":  # readers open that one read-only (test above)
+                cmds.append(["jobs.status"])
+            for cmd in cmds:
                 r = subprocess.run([sys.executable, "-m", *cmd, "--db", url], env=env, cwd=tmp_path,
                                    capture_output=True, text=True, timeout=60)
                 assert r.returncode == 1, (case, cmd, r.returncode, r.stdout, r.stderr)
