@@ -11,6 +11,7 @@ from .experiment import Experiment
 _MODULES: dict[str, str] = {
     "selftest": "rpp.experiments.selftest",
     "inertia": "rpp.experiments.inertia",
+    "windy_pendulum": "rpp.experiments.windy_pendulum",
 }
 
 

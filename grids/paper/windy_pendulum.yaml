@@ -1,0 +1,20 @@
+# RPP paper, section 6.2: the windy double spring pendulum (O(2) about z broken by a constant wind),
+# HNN energies MLP vs EMLP vs RPP-EMLP, 10 trials. Original code: 5000 systems, 500 training chunks of
+# 5 states (dt 0.2), bs 500, Adam 3e-3, ch 128, 3 layers, 2000 epochs; anchors (test MSE, 10 trials):
+# MLP 9.36e-4, EMLP 5.71e-4, RPP 3.61e-4. About 20 min per job on one CPU core (2000 epochs).
+name: windy_pendulum
+experiment: windy_pendulum
+seeds: 10
+grid:
+  model: [mlp, emlp, rpp]
+config:
+  wind_scale: 0.01
+  n_train: 500
+  n_test: 500
+  epochs: 2000
+  batch_size: 500
+  lr: 0.003
+  ch: 128
+  num_layers: 3
+  eval_every: 20
+  checkpoint_every: 50

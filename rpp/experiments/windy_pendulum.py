@@ -1,0 +1,176 @@
+"""Windy double spring pendulum (RPP paper section 6.2): Hamiltonian networks on a system whose O(2)
+symmetry about z is broken by a small constant wind.
+
+Two unit masses hang from the origin on unit springs; ``z = (x1, x2, p1, p2)`` is four vectors of
+O2eR3 and the energy is (all constants 1, as in the original code)
+
+    H = |p1|^2/2 + |p2|^2/2 + (|x1| - 1)^2/2 + (|x1 - x2| - 1)^2 + x1_z + x2_z + w.(x1 + x2)
+
+with the wind ``w = wind_scale * (8, 5, 0)`` the only term that is not invariant to rotations about z
+(``wind_scale=0``: the exactly symmetric double spring pendulum). Initial states are ``x1 = (0,0,-1.5)
++ 0.2 N``, ``x2 = (0,0,-3) + 0.2 N``, ``p = 0.4 N``; each trajectory (``dt`` 0.2 over 30 time units,
+integrated to 1e-9 with scipy) gives one random chunk of ``chunk_len`` = 5 states. A model is an
+energy network (MLPH / EMLPH / RPPEMLPH); its loss is the MSE between the chunk and the flow of its
+Hamiltonian vector field from the chunk's first state (torchdiffeq, through the solver), plus the
+prior penalty / n_train. Original code: 500 training chunks, bs 500, Adam 3e-3, ch 128, 3 layers;
+test MSE (10 trials) MLP 9.36e-4, EMLP 5.71e-4, RPP 3.61e-4.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .experiment import Experiment, Param
+from .models import MODELS, build_model
+
+GROUPS = ("O2eR3", "SO2eR3")
+WIND = (8.0, 5.0, 0.0)
+
+
+def energy_grad(z: np.ndarray, wind_scale: float) -> np.ndarray:
+    """dH/dz for states ``z`` ``(n, 12)`` (float64)."""
+    x1, x2, p1, p2 = z[:, 0:3], z[:, 3:6], z[:, 6:9], z[:, 9:12]
+    w = wind_scale * np.asarray(WIND)
+    r1 = np.linalg.norm(x1, axis=1, keepdims=True)
+    d = x1 - x2
+    r12 = np.linalg.norm(d, axis=1, keepdims=True)
+    g_spring1 = (r1 - 1.0) * x1 / r1
+    g_spring2 = 2.0 * (r12 - 1.0) * d / r12
+    ez = np.array([0.0, 0.0, 1.0])
+    dx1 = g_spring1 + g_spring2 + ez + w
+    dx2 = -g_spring2 + ez + w
+    return np.concatenate([dx1, dx2, p1, p2], axis=1)
+
+
+def energy(z: np.ndarray, wind_scale: float) -> np.ndarray:
+    """H of states ``z`` ``(n, 12)``."""
+    x1, x2, p1, p2 = z[:, 0:3], z[:, 3:6], z[:, 6:9], z[:, 9:12]
+    w = wind_scale * np.asarray(WIND)
+    return (0.5 * (p1**2).sum(1) + 0.5 * (p2**2).sum(1) + 0.5 * (np.linalg.norm(x1, axis=1) - 1) ** 2
+            + (np.linalg.norm(x1 - x2, axis=1) - 1) ** 2 + x1[:, 2] + x2[:, 2] + (x1 + x2) @ w)
+
+
+def make_chunks(n: int, seed: int, wind_scale: float, chunk_len: int = 5, dt: float = 0.2,
+                integration_time: float = 30.0) -> np.ndarray:
+    """``(n, chunk_len, 12)``: one random chunk of consecutive states from each of ``n`` trajectories."""
+    from scipy.integrate import solve_ivp
+
+    rng = np.random.default_rng(seed)
+    x1 = np.array([0.0, 0.0, -1.5]) + 0.2 * rng.standard_normal((n, 3))
+    x2 = np.array([0.0, 0.0, -3.0]) + 0.2 * rng.standard_normal((n, 3))
+    z0 = np.concatenate([x1, x2, 0.4 * rng.standard_normal((n, 6))], axis=1)
+    ts = np.arange(0.0, integration_time - 1e-9, dt)
+
+    def field(_t, flat):
+        z = flat.reshape(n, 12)
+        g = energy_grad(z, wind_scale)
+        return np.concatenate([g[:, 6:], -g[:, :6]], axis=1).reshape(-1)
+
+    sol = solve_ivp(field, (0.0, ts[-1]), z0.reshape(-1), t_eval=ts, rtol=1e-9, atol=1e-9, method="DOP853")
+    if not sol.success:
+        raise RuntimeError(f"trajectory integration failed: {sol.message}")
+    zs = sol.y.reshape(n, 12, -1).transpose(0, 2, 1)  # (n, T, 12)
+    n_chunks = zs.shape[1] // chunk_len
+    pick = rng.integers(0, n_chunks, n)
+    starts = pick * chunk_len
+    return np.stack([zs[i, s:s + chunk_len] for i, s in enumerate(starts)])
+
+
+def flow(model, z0, ts, method: str, rtol: float):
+    """States ``(T, batch, 12)`` of the model's Hamiltonian flow from ``z0`` at times ``ts``."""
+    from torchdiffeq import odeint
+
+    return odeint(lambda _t, z: model.dynamics(z), z0, ts, method=method, rtol=rtol, atol=rtol)
+
+
+def run(cfg: dict, log) -> dict:
+    import torch
+
+    from rpp.groups import O2eR3, SO2eR3
+    from rpp.reps import Scalar, V
+
+    torch.manual_seed(cfg["seed"])
+    device = torch.device(log.device)
+    G = {"O2eR3": O2eR3(), "SO2eR3": SO2eR3()}[cfg["group"]]
+    rep_in = (4 * V)(G)
+    n_tr, n_te = cfg["n_train"], cfg["n_test"]
+    chunks = make_chunks(n_tr + n_te, 1000 + cfg["seed"], cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
+    data = torch.as_tensor(chunks, dtype=torch.float32, device=device)
+    train, test = data[:n_tr], data[n_tr:]
+    ts = torch.arange(cfg["chunk_len"], dtype=torch.float32, device=device) * cfg["dt"]
+
+    t0 = time.perf_counter()
+    model = build_model(cfg["model"], rep_in, Scalar(G), G, cfg, hamiltonian=True).to(device)
+    build_s = time.perf_counter() - t0
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    bs = min(cfg["batch_size"], n_tr)
+    steps_per_epoch = (n_tr + bs - 1) // bs
+    log.set_total(cfg["epochs"] * steps_per_epoch)
+
+    def mse(batch) -> torch.Tensor:
+        pred = flow(model, batch[:, 0], ts, cfg["method"], cfg["rtol"]).transpose(0, 1)
+        return ((pred - batch) ** 2).mean()
+
+    def test_mse() -> float:
+        with torch.no_grad():  # the vector field still takes its gradient inside, without a graph
+            return float(sum(mse(b) * len(b) for b in test.split(bs)) / len(test))
+
+    start = 0
+    state = log.load_checkpoint()
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        torch.set_rng_state(state["rng"])
+        start = state["epoch"]
+    step = start * steps_per_epoch - 1
+    for epoch in range(start, cfg["epochs"]):
+        if log.should_stop():
+            break
+        perm = torch.randperm(n_tr, device=device)
+        for i in range(steps_per_epoch):
+            err = mse(train[perm[i * bs:(i + 1) * bs]])
+            loss = err + model.prior_penalty() / n_tr
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step = epoch * steps_per_epoch + i
+            log.log(step, train_mse=err.item(), loss=loss.item())
+        if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
+            log.log(step, test_mse=test_mse())
+        if cfg["checkpoint_every"] and (epoch + 1) % cfg["checkpoint_every"] == 0:
+            log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
+                                 "rng": torch.get_rng_state(), "epoch": epoch + 1})
+    else:
+        return {"test_mse": test_mse(), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
+    log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
+                         "rng": torch.get_rng_state(), "epoch": epoch})
+    return {}
+
+
+EXPERIMENT = Experiment(
+    name="windy_pendulum",
+    doc="Windy double spring pendulum: HNN energies MLP vs EMLP vs RPP-EMLP, rollout MSE",
+    run=run,
+    params={
+        "model": Param("str", "rpp", "energy network", choices=MODELS),
+        "group": Param("str", "O2eR3", "symmetry group of EMLP / RPP", choices=GROUPS),
+        "wind_scale": Param("float", 0.01, "wind strength (0: the exactly O(2)-symmetric pendulum)", min=0),
+        "n_train": Param("int", 500, "training chunks", min=1),
+        "n_test": Param("int", 500, "test chunks", min=1),
+        "chunk_len": Param("int", 5, "states per chunk", min=2),
+        "dt": Param("float", 0.2, "time between states", min=0),
+        "epochs": Param("int", 2000, "passes over the training set", min=1),
+        "batch_size": Param("int", 500, "minibatch size", min=1),
+        "lr": Param("float", 3e-3, "Adam learning rate", min=0),
+        "ch": Param("int", 128, "hidden channels", min=1),
+        "num_layers": Param("int", 3, "hidden layers", min=1),
+        # the original runner's weight decays 1e-4 on both paths at 500 examples: variance 1/(2 n wd) = 10
+        "equiv_prior_var": Param("float", 10.0, "RPP: prior variance of the equivariant path", min=0),
+        "basic_prior_var": Param("float", 10.0, "RPP: prior variance of the free path", min=0),
+        "method": Param("str", "dopri5", "torchdiffeq solver of the model's flow", choices=("dopri5", "rk4")),
+        "rtol": Param("float", 1e-4, "solver tolerance (dopri5; the original's)", min=0),
+        "eval_every": Param("int", 20, "epochs between test evaluations", min=1),
+        "checkpoint_every": Param("int", 50, "epochs between checkpoints (0: never)", min=0),
+    },
+)

@@ -1,0 +1,81 @@
+"""The windy double spring pendulum: its physics (gradient, energy conservation, which symmetry the
+wind breaks), a resumed run equal to an uninterrupted one, and models that learn."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rpp.experiments import PrintLogger, get
+from rpp.experiments.windy_pendulum import energy, energy_grad, make_chunks
+from rpp.groups import O2eR3
+from rpp.reps import V
+
+TINY = {"model": "emlp", "epochs": 4, "ch": 16, "num_layers": 2, "n_train": 32, "n_test": 32,
+        "batch_size": 16, "eval_every": 2, "checkpoint_every": 1, "method": "rk4"}
+
+
+def _states(n=20, seed=0):
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((n, 12))
+    z[:, 2] -= 1.5
+    z[:, 5] -= 3.0
+    return z
+
+
+@pytest.mark.parametrize("wind", [0.0, 0.01])
+def test_energy_gradient_matches_finite_differences(wind):
+    z = _states()
+    eps = 1e-6
+    num = np.stack([(energy(z + eps * e, wind) - energy(z - eps * e, wind)) / (2 * eps) for e in np.eye(12)], 1)
+    np.testing.assert_allclose(energy_grad(z, wind), num, rtol=1e-6, atol=1e-6)
+
+
+def test_chunks_conserve_energy_and_depend_on_seed_only():
+    ch = make_chunks(30, seed=0, wind_scale=0.01)
+    assert ch.shape == (30, 5, 12)
+    e = energy(ch.reshape(-1, 12), 0.01).reshape(30, 5)
+    assert np.abs(e - e[:, :1]).max() < 1e-6
+    np.testing.assert_array_equal(ch, make_chunks(30, seed=0, wind_scale=0.01))
+    assert not np.array_equal(ch, make_chunks(30, seed=1, wind_scale=0.01))
+
+
+def test_the_wind_is_what_breaks_the_symmetry():
+    """Without wind the energy is invariant under O(2) about z (acting on z as 4 V of O2eR3, EMLP's
+    input rep); the wind changes it under rotations, by about the wind's size."""
+    G = O2eR3()
+    rho = [torch.as_tensor((4 * V)(G).rho(g), dtype=torch.float64).numpy() for g in G.samples(5, generator=0)]
+    z = _states()
+    for r in rho:
+        np.testing.assert_allclose(energy(z @ r.T, 0.0), energy(z, 0.0), rtol=1e-10, atol=1e-10)
+    worst = max(np.abs(energy(z @ r.T, 0.01) - energy(z, 0.01)).max() for r in rho)
+    assert 1e-3 < worst < 1.0
+
+
+def test_resumed_run_equals_uninterrupted(tmp_path):
+    exp = get("windy_pendulum")
+    cfg = exp.validate({**TINY, "seed": 1})
+    full = exp.run(dict(cfg), PrintLogger(tmp_path / "full", every=10**9))
+
+    class StopAfter(PrintLogger):
+        def should_stop(self):
+            return sum("train_mse" in s for _, s in self.history) >= 5  # in epoch 3, after epoch 2's checkpoint
+
+    first = StopAfter(tmp_path / "resumed", every=10**9)
+    assert exp.run(dict(cfg), first) == {}
+    second = PrintLogger(tmp_path / "resumed", every=10**9)
+    resumed = exp.run(dict(cfg), second)
+    assert resumed["test_mse"] == full["test_mse"]
+    assert min(s for s, _ in second.history) >= 4  # it did not start over
+
+
+def test_models_learn_the_dynamics(tmp_path):
+    """A real check, at toy size: every model's rollout MSE falls well below its untrained value."""
+    exp = get("windy_pendulum")
+    for model in ("mlp", "emlp", "rpp"):
+        cfg = exp.validate({**TINY, "model": model, "epochs": 30, "n_train": 64, "batch_size": 32,
+                            "checkpoint_every": 0, "eval_every": 30, "ch": 32, "lr": 5e-3, "seed": 0})
+        untrained = exp.validate({**cfg, "epochs": 1, "lr": 0.0})
+        before = exp.run(untrained, PrintLogger(tmp_path / f"{model}0", every=10**9))["test_mse"]
+        after = exp.run(cfg, PrintLogger(tmp_path / model, every=10**9))["test_mse"]
+        assert after < 0.5 * before, (model, before, after)
