@@ -12,6 +12,7 @@ import os
 import random
 import sqlite3
 import time
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -88,6 +89,15 @@ artefacts = sa.Table(
     sa.Column("job_id", sa.Integer, sa.ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True),
     sa.Column("name", sa.String(200), primary_key=True),
     sa.Column("path", sa.Text, nullable=False),
+)
+
+# one row, ("db_id", a random hex id): names this database's run directories, so that two databases
+# used from one directory (results.db, paper.db) never share job 1's checkpoints
+meta = sa.Table(
+    "meta",
+    metadata,
+    sa.Column("key", sa.String(50), primary_key=True),
+    sa.Column("value", sa.Text, nullable=False),
 )
 
 job_logs = sa.Table(
@@ -179,6 +189,8 @@ def _engine(url: str, key: str, create: bool) -> Engine:
                 if not is_sqlite(conn):  # concurrent workers must not race on CREATE TABLE
                     conn.execute(sa.text("SELECT pg_advisory_xact_lock(7170)"))
                 metadata.create_all(conn)
+                if conn.execute(sa.select(meta.c.value).where(meta.c.key == "db_id")).scalar() is None:
+                    conn.execute(meta.insert().values(key="db_id", value=uuid.uuid4().hex))
         else:
             with eng.connect() as conn:
                 conn.execute(sa.text("SELECT 1"))
@@ -186,6 +198,15 @@ def _engine(url: str, key: str, create: bool) -> Engine:
         raise DatabaseError(f"cannot use database {_safe(url)}: {_first_line(e)}") from None
     _ENGINES[key] = eng
     return eng
+
+
+def database_id(eng: Engine) -> str:
+    """This database's id (created with its schema; a random hex string, stable for its lifetime)."""
+    with read(eng) as conn:
+        value = conn.execute(sa.select(meta.c.value).where(meta.c.key == "db_id")).scalar()
+    if value is None:
+        raise DatabaseError("the database has no id: open it once with a writer (jobs.submit or jobs.worker)")
+    return value
 
 
 def _safe(url: str) -> str:

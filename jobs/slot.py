@@ -21,7 +21,7 @@ import sqlalchemy as sa
 from rpp.experiments import Interrupted, get
 
 from . import queue
-from .db import DatabaseError, engine, transaction
+from .db import DatabaseError, database_id, engine, transaction
 from .joblogger import JobLogger
 
 MAX_LOG_BYTES = 8 << 20  # per attempt kept in the database
@@ -34,6 +34,7 @@ class Slot:
                  until_empty: bool = False, max_jobs: int | None = None, poll_s: float = 1.0,
                  progress: bool | None = None, index: int = 0, flush_s: float = 2.0):
         self.eng = engine(url)
+        self.db_id = database_id(self.eng)[:12]  # run dirs are per database: RUNS_DIR/DB_ID/JOB_ID
         self.device = device
         self.lease_s = lease_s
         self.runs_dir = Path(runs_dir)
@@ -96,7 +97,7 @@ class Slot:
             queue.fail(self.eng, claim.fence, error)
             self.say(f"job {claim.id} failed: {error}")
             return
-        run_dir = self.runs_dir / str(claim.id)
+        run_dir = self.runs_dir / self.db_id / str(claim.id)
         run_dir.mkdir(parents=True, exist_ok=True)
         log = JobLogger(self.eng, claim, run_dir, device=_local_device(self.device),
                         allow_nan=exp.allow_nan, stop=self.stop, flush_s=self.flush_s)

@@ -68,7 +68,8 @@ def main() -> int:
     ap.add_argument("--lease", type=float, default=60.0, metavar="S",
                     help="seconds without a heartbeat before another worker may take a job over (default 60)")
     ap.add_argument("--runs-dir", default=os.environ.get("JOBS_RUNS_DIR", "runs"),
-                    help="checkpoints and artefacts go to RUNS_DIR/JOB_ID (default: $JOBS_RUNS_DIR or runs); "
+                    help="checkpoints and artefacts go to RUNS_DIR/DB_ID/JOB_ID (default: $JOBS_RUNS_DIR or runs; "
+                         "DB_ID names the database); "
                          "share it between machines for resuming elsewhere")
     ap.add_argument("--poll", type=float, default=1.0, help="seconds between claims when idle")
     ap.add_argument("--progress", choices=["auto", "on", "off"], default="auto",

@@ -237,12 +237,16 @@ class JobsHarness:
         q = sa.select(sa.func.max(m.c.step).label("s")).where(m.c.job_id == job_id)
         return wait_for(lambda: (self.rows(q)[0]["s"] or -1) >= step, timeout, f"job {job_id} to log step {step}")
 
+    def run_dir(self, job_id: int):
+        """Where a worker keeps the job's checkpoints and logs: RUNS/DB_ID/JOB_ID."""
+        return self.runs / jobs_db.database_id(jobs_db.engine(self.url))[:12] / str(job_id)
+
     def checkpoint(self, job_id: int):
         """The job's last checkpoint (selftest's state dict), or None."""
         import pickle
 
         try:
-            with open(self.runs / str(job_id) / "checkpoint" / "checkpoint.pkl", "rb") as f:
+            with open(self.run_dir(job_id) / "checkpoint" / "checkpoint.pkl", "rb") as f:
                 return pickle.load(f)  # written with os.replace: never half a file
         except FileNotFoundError:
             return None

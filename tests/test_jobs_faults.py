@@ -8,7 +8,7 @@ import re
 import signal
 import time
 
-from jobs_fixtures import assert_selftest_metrics, stop_outside_transaction
+from jobs_fixtures import JobsHarness, assert_selftest_metrics, forget_engines, stop_outside_transaction
 
 SLOW = {"sleep_s": 0.05, "checkpoint_every": 5}
 
@@ -197,3 +197,20 @@ def test_job_that_kills_its_slot_is_retried_and_the_worker_restarts_the_slot(jq)
     assert (crash["status"], crash["attempt"]) == ("failed", 2)
     assert "lease expired" in crash["error"]
     assert out.count("restarting it") == 2, out
+
+
+def test_two_databases_in_one_directory_never_share_checkpoints(tmp_path):
+    """Job 1 of results.db and job 1 of paper.db, run from the same directory with the same runs dir:
+    the second must start from step 0, not resume from the first's checkpoint."""
+    runs = tmp_path / "runs"
+    histories: list[list[int]] = []
+    for name in ("results.db", "paper.db"):
+        h = JobsHarness(f"sqlite:///{tmp_path / name}", tmp_path)  # both: runs dir tmp_path/runs
+        h.submit(h.grid("g", config={"steps": 6, "checkpoint_every": 1}))
+        h.run_workers()
+        (job,) = h.jobs("g")
+        assert job["id"] == 1 and job["status"] == "done"
+        histories.append(sorted({r["step"] for r in h.metrics(job["id"])}))
+        forget_engines(h.url)
+    assert histories[0] == histories[1] == list(range(6))
+    assert len([p for p in runs.iterdir() if p.is_dir()]) == 2  # one directory per database

@@ -102,7 +102,7 @@ def test_needs_wait_for_producers_and_get_their_artefacts(jq):
         assert job["status"] == "done"
         assert job["started"] >= prod["finished"]
         path = job["summary"]["needed"]
-        assert path == str(jq.runs.resolve() / str(prod["id"]) / "checkpoint" / "selftest.txt")
+        assert path == str(jq.run_dir(prod["id"]).resolve() / "checkpoint" / "selftest.txt")
         assert open(path).read() == f"selftest seed {seed} steps 3\n"
         assert job["config"]["input"] is None  # the stored config (and its hash) stays as submitted
         assert job["needs"] == {"input": {"grid": "a", "job": prod["id"], "artefact": "selftest_output"}}
