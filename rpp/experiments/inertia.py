@@ -13,6 +13,7 @@ import time
 
 from .experiment import Experiment, Param
 from .models import MODELS, build_model
+from .training import train_map
 
 GROUPS = ("O3", "SO3")
 
@@ -54,9 +55,6 @@ def run(cfg: dict, log) -> dict:
     model = build_model(cfg["model"], rep_in, rep_out, G, cfg).to(device)
     build_s = time.perf_counter() - t0
     opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
-    n, bs = len(Xtr), min(cfg["batch_size"], len(Xtr))
-    steps_per_epoch = (n + bs - 1) // bs
-    log.set_total(cfg["epochs"] * steps_per_epoch)
 
     def test_mse() -> float:
         model.eval()
@@ -65,38 +63,14 @@ def run(cfg: dict, log) -> dict:
         model.train()
         return ((out - Yte) ** 2).mean().item()
 
-    start = 0
-    state = log.load_checkpoint()
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        torch.set_rng_state(state["rng"])
-        start = state["epoch"]
-    for epoch in range(start, cfg["epochs"]):
-        if log.should_stop():
-            break
-        perm = torch.randperm(n, device=device)
-        for i in range(steps_per_epoch):
-            idx = perm[i * bs:(i + 1) * bs]
-            mse = ((model(Xtr[idx]) - Ytr[idx]) ** 2).mean()
-            loss = mse + model.prior_penalty() / n
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step = epoch * steps_per_epoch + i
-            log.log(step, train_mse=mse.item(), loss=loss.item())
-        if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
-            log.log(step, test_mse=test_mse())
-        if cfg["checkpoint_every"] and (epoch + 1) % cfg["checkpoint_every"] == 0:
-            log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
-                                 "rng": torch.get_rng_state(), "epoch": epoch + 1})
-    else:
-        err = equivariance_error(model, rep_in, rep_out, G, Xte[:500])
-        return {"test_mse": test_mse(), "equivariance_error": float(err), "build_s": build_s,
-                "params": sum(p.numel() for p in model.parameters())}
-    log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
-                         "rng": torch.get_rng_state(), "epoch": epoch})
-    return {}
+    def batch_mse(idx):
+        return ((model(Xtr[idx]) - Ytr[idx]) ** 2).mean()
+
+    if not train_map(model, opt, len(Xtr), cfg, log, batch_mse, test_mse):
+        return {}
+    err = equivariance_error(model, rep_in, rep_out, G, Xte[:500])
+    return {"test_mse": test_mse(), "equivariance_error": float(err), "build_s": build_s,
+            "params": sum(p.numel() for p in model.parameters())}
 
 
 EXPERIMENT = Experiment(

@@ -23,6 +23,7 @@ import numpy as np
 
 from .experiment import Experiment, Param
 from .models import MODELS, build_model
+from .training import train_map
 
 GROUPS = ("O2eR3", "SO2eR3")
 WIND = (8.0, 5.0, 0.0)
@@ -105,8 +106,6 @@ def run(cfg: dict, log) -> dict:
     build_s = time.perf_counter() - t0
     opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
     bs = min(cfg["batch_size"], n_tr)
-    steps_per_epoch = (n_tr + bs - 1) // bs
-    log.set_total(cfg["epochs"] * steps_per_epoch)
 
     def mse(batch) -> torch.Tensor:
         pred = flow(model, batch[:, 0], ts, cfg["method"], cfg["rtol"]).transpose(0, 1)
@@ -116,36 +115,9 @@ def run(cfg: dict, log) -> dict:
         with torch.no_grad():  # the vector field still takes its gradient inside, without a graph
             return float(sum(mse(b) * len(b) for b in test.split(bs)) / len(test))
 
-    start = 0
-    state = log.load_checkpoint()
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        torch.set_rng_state(state["rng"])
-        start = state["epoch"]
-    step = start * steps_per_epoch - 1
-    for epoch in range(start, cfg["epochs"]):
-        if log.should_stop():
-            break
-        perm = torch.randperm(n_tr, device=device)
-        for i in range(steps_per_epoch):
-            err = mse(train[perm[i * bs:(i + 1) * bs]])
-            loss = err + model.prior_penalty() / n_tr
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step = epoch * steps_per_epoch + i
-            log.log(step, train_mse=err.item(), loss=loss.item())
-        if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
-            log.log(step, test_mse=test_mse())
-        if cfg["checkpoint_every"] and (epoch + 1) % cfg["checkpoint_every"] == 0:
-            log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
-                                 "rng": torch.get_rng_state(), "epoch": epoch + 1})
-    else:
-        return {"test_mse": test_mse(), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
-    log.save_checkpoint({"model": model.state_dict(), "opt": opt.state_dict(),
-                         "rng": torch.get_rng_state(), "epoch": epoch})
-    return {}
+    if not train_map(model, opt, n_tr, cfg, log, lambda idx: mse(train[idx]), test_mse):
+        return {}
+    return {"test_mse": test_mse(), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
 
 
 EXPERIMENT = Experiment(

@@ -1,0 +1,52 @@
+"""The minibatch training loop the supervised experiments share: MAP objective, periodic test
+evaluation, checkpoints, resume and stop requests (the experiment contract)."""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+
+def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
+              batch_mse: Callable[[Any], Any], test_mse: Callable[[], float]) -> bool:
+    """Train ``cfg["epochs"]`` passes of minibatches of ``cfg["batch_size"]`` over ``n`` examples on
+    ``batch_mse(indices) + model.prior_penalty() / n``, logging ``train_mse`` and ``loss`` per step
+    and ``test_mse`` every ``cfg["eval_every"]`` epochs, checkpointing every ``cfg["checkpoint_every"]``.
+
+    Resumes from the job's checkpoint. Returns True when every epoch ran, False when the logger
+    asked to stop (then the state is checkpointed and the caller returns ``{}``).
+    """
+    import torch
+
+    device = next(model.parameters()).device
+    bs = min(cfg["batch_size"], n)
+    steps_per_epoch = (n + bs - 1) // bs
+    log.set_total(cfg["epochs"] * steps_per_epoch)
+
+    def state(epoch: int) -> dict:
+        return {"model": model.state_dict(), "opt": opt.state_dict(), "rng": torch.get_rng_state(), "epoch": epoch}
+
+    start = 0
+    saved = log.load_checkpoint()
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        opt.load_state_dict(saved["opt"])
+        torch.set_rng_state(saved["rng"])
+        start = saved["epoch"]
+    step = start * steps_per_epoch - 1
+    for epoch in range(start, cfg["epochs"]):
+        if log.should_stop():
+            log.save_checkpoint(state(epoch))
+            return False
+        perm = torch.randperm(n, device=device)
+        for i in range(steps_per_epoch):
+            err = batch_mse(perm[i * bs:(i + 1) * bs])
+            loss = err + model.prior_penalty() / n
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step = epoch * steps_per_epoch + i
+            log.log(step, train_mse=err.item(), loss=loss.item())
+        if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
+            log.log(step, test_mse=test_mse())
+        if cfg["checkpoint_every"] and (epoch + 1) % cfg["checkpoint_every"] == 0:
+            log.save_checkpoint(state(epoch + 1))
+    return True
