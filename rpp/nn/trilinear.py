@@ -93,15 +93,6 @@ class _Trilinear(torch.autograd.Function):
         return tuple(out)
 
 
-def _tiles(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """``spans`` if they tile ``[0, total)`` in order, else a list that differs from them."""
-    pos, out = 0, []
-    for o, n in spans:
-        out.append((pos, n))
-        pos += n
-    return out
-
-
 class BlockMatmul:
     """``Y[rows_k] = W_k @ X[cols_k]`` for a few blocks: ``a`` is the flat parameter holding every
     ``W_k`` (``(p_k, q_k)`` at ``offset_k``), ``b`` the features-first input ``(in_size, batch)``.
@@ -120,8 +111,8 @@ class BlockMatmul:
         self.blocks = [b for b in blocks if b[1] * b[2] > 0]
         self.in_size, self.out_size = in_size, out_size
         self.numel = sum(p * q for _, p, q, _, _, _ in self.blocks)
-        if sorted((o, p * q) for o, p, q, _, _, _ in self.blocks) != \
-                [(o, n) for o, n in _tiles(sorted((o, p * q) for o, p, q, _, _, _ in self.blocks))]:
+        w_spans = sorted((o, p * q) for o, p, q, _, _, _ in self.blocks)
+        if [o for o, _ in w_spans] != [sum(n for _, n in w_spans[:k]) for k in range(len(w_spans))]:
             raise ValueError("BlockMatmul weights must tile the flat parameter")
         ins = sorted((s, q * d) for _, _, q, d, s, _ in self.blocks)
         outs = sorted((t, p * d) for _, p, _, d, _, t in self.blocks)
