@@ -7,7 +7,7 @@ from typing import Callable
 
 import sqlalchemy as sa
 
-from .db import BadDatabaseURL, DatabaseError, NoDatabase
+from .db import BadDatabaseURL, DamagedDatabase, DatabaseError, NoDatabase, damaged_message, is_damaged
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -22,7 +22,7 @@ def run(prog: str, main: Callable[[], int]) -> None:
     """Run ``main`` and exit with its status; known errors become one line on stderr."""
     try:
         code = main()
-    except (NoDatabase, BadDatabaseURL) as e:
+    except (NoDatabase, BadDatabaseURL, DamagedDatabase) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         code = 2
     except DatabaseError as e:
@@ -30,10 +30,21 @@ def run(prog: str, main: Callable[[], int]) -> None:
         code = 1
     except sa.exc.SQLAlchemyError as e:
         orig = getattr(e, "orig", None) or e
-        print(f"{prog}: database error: {str(orig).strip().splitlines()[0]}", file=sys.stderr)
-        code = 1
+        if is_damaged(e):  # found past the start-up check (a page only this query read)
+            print(f"{prog}: error: {damaged_message(_database_of(e), e)}", file=sys.stderr)
+            code = 2
+        else:
+            print(f"{prog}: database error: {str(orig).strip().splitlines()[0]}", file=sys.stderr)
+            code = 1
     except KeyboardInterrupt:
         code = 130
     except BrokenPipeError:
         code = 0
     sys.exit(code)
+
+
+def _database_of(e: BaseException) -> str:
+    from .db import _ENGINES, _where
+
+    engines = list(_ENGINES.values())
+    return _where(engines[-1]) if engines else "in use"

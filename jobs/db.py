@@ -125,6 +125,51 @@ class BadDatabaseURL(DatabaseError):
     """The URL cannot name a database: malformed, or a backend without an installed driver."""
 
 
+class DamagedDatabase(DatabaseError):
+    """The database's own files are damaged (SQLite "malformed", PostgreSQL "data corrupted"): no
+    count or result read from it can be trusted, and writing on would bury the damage."""
+
+
+# SQLite's SQLITE_CORRUPT and SQLITE_NOTADB; PostgreSQL's class XX "internal error" data_corrupted /
+# index_corrupted
+_SQLITE_DAMAGED = {11, 26}
+_PG_DAMAGED = {"XX001", "XX002"}
+
+
+def is_damaged(e: BaseException) -> bool:
+    """Whether ``e`` (a DB-API or SQLAlchemy error) says the database files are damaged."""
+    orig = getattr(e, "orig", None) or e
+    code = getattr(orig, "sqlite_errorcode", None)
+    if code is not None:
+        return (code & 0xFF) in _SQLITE_DAMAGED
+    return getattr(orig, "sqlstate", None) in _PG_DAMAGED or getattr(orig, "pgcode", None) in _PG_DAMAGED
+
+
+def damaged_message(where: str, e: BaseException | str) -> str:
+    detail = e if isinstance(e, str) else _first_line(e)
+    hint = (f"; recover what is readable with: sqlite3 {where} .recover | sqlite3 recovered.db"
+            if where.endswith(".db") or "/" in where else "")
+    return f"the database {where} is damaged ({detail[:160]}){hint}"
+
+
+def check_integrity(eng: Engine) -> None:
+    """:class:`DamagedDatabase` unless SQLite's ``PRAGMA quick_check`` passes (a scan of every page,
+    about 10 ms per MB; nothing to do on PostgreSQL, which checks its pages as it reads them)."""
+    if not is_sqlite(eng):
+        return
+    where = _where(eng)
+    try:
+        with eng.connect() as conn:
+            rows = [r[0] for r in conn.exec_driver_sql("PRAGMA quick_check(1)")]
+    except sa.exc.DBAPIError as e:
+        if is_damaged(e):
+            raise DamagedDatabase(damaged_message(where, e)) from None
+        raise
+    if rows != ["ok"]:
+        first = (rows[0] if rows else "no answer").replace("*** in database main ***", "").strip()
+        raise DamagedDatabase(damaged_message(where, first.splitlines()[0] if first else "quick_check failed"))
+
+
 def _parse(url: str) -> sa.engine.URL:
     try:
         u = sa.engine.make_url(url)
@@ -182,7 +227,12 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
     if readers_ok:
         _exists_or_raise(url)
     try:
-        return _engine(url, key, create)
+        eng = _engine(url, key, create)
+        if readers_ok:
+            _checked(eng, key)
+        return eng
+    except DamagedDatabase:
+        raise
     except DatabaseError:
         if not readers_ok:
             raise
@@ -203,7 +253,18 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
                 eng.dispose()
                 continue
             _ENGINES[key] = eng
+            _checked(eng, key)
             return eng
+        raise
+
+
+def _checked(eng: Engine, key: str) -> None:
+    """A reader's engine is only handed out over a database whose pages are sound."""
+    try:
+        check_integrity(eng)
+    except DamagedDatabase:
+        _ENGINES.pop(key, None)
+        eng.dispose()
         raise
 
 
@@ -250,6 +311,8 @@ def _engine(url: str, key: str, create: bool) -> Engine:
             with eng.connect() as conn:
                 conn.execute(sa.text("SELECT 1"))
     except sa.exc.SQLAlchemyError as e:
+        if is_damaged(e):
+            raise DamagedDatabase(damaged_message(_where(eng), e)) from None
         raise DatabaseError(f"cannot use database {_safe(url)}: {_first_line(e)}") from None
     _ENGINES[key] = eng
     return eng
@@ -271,6 +334,13 @@ def database_id(eng: Engine) -> str:
     if value is None:
         raise DatabaseError("the database has no id: open it once with a writer (jobs.submit or jobs.worker)")
     return value
+
+
+def _where(eng: Engine) -> str:
+    """The SQLite file's path, or the server URL without its password."""
+    if is_sqlite(eng):
+        return str(Path(eng.url.database).resolve()) if eng.url.database else ":memory:"
+    return eng.url.render_as_string(hide_password=True)
 
 
 def _safe(url: str) -> str:

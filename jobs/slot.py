@@ -22,12 +22,24 @@ import sqlalchemy as sa
 from rpp.experiments import Interrupted, get
 
 from . import provenance, queue
-from .db import DatabaseError, database_id, engine, transaction
+from .db import DamagedDatabase, DatabaseError, damaged_message, database_id, engine, is_damaged, transaction
 from .joblogger import JobLogger, StorageUnavailable, storage_error
 
 MAX_LOG_BYTES = 8 << 20  # per attempt kept in the database
 PROGRESS_S = float(os.environ.get("JOBS_PROGRESS_S", 30))  # seconds between progress lines in a job's log
-EXIT_DATABASE_LOST = 3  # the slot's SQLite file was deleted or replaced: jobs.worker must not restart it
+FAULT_PAUSE_S = float(os.environ.get("JOBS_FAULT_PAUSE_S", 30))  # after a machine fault (disk full, ...)
+EXIT_DATABASE_LOST = 3  # the slot's database was deleted, replaced or damaged: jobs.worker must not restart it
+
+
+def _damage(e: BaseException | None) -> BaseException | None:
+    """The error in ``e``'s chain that says the database files are damaged, if any."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if is_damaged(e):
+            return e
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _machine_fault(e: BaseException, eng) -> str | None:
@@ -122,6 +134,19 @@ class Slot:
             return True
         return False
 
+    def database_damaged(self, e: BaseException) -> bool:
+        """True (and said once) when ``e`` says the database is damaged: writing on would bury the
+        damage under new rows, and no retry mends it, so the slot stops claiming."""
+        hit = _damage(e)
+        if hit is None:
+            return False
+        if not self.db_lost:
+            where = str(self.db_file) if self.db_file else self.eng.url.render_as_string(hide_password=True)
+            self.db_lost = f"{damaged_message(where, hit)}; it stops claiming jobs"
+            self.say(f"error: {self.db_lost}")
+            self.stop.set()
+        return True
+
     def say(self, text: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')} {self.worker} {self.device}] {text}", file=self.term, flush=True)
 
@@ -142,7 +167,12 @@ class Slot:
                         last_sweep = time.monotonic()
                     if self.until_empty and queue.pending(self.eng) == 0:
                         break
-            except sa.exc.OperationalError as e:  # database restarting or unreachable: retry
+            except sa.exc.DBAPIError as e:
+                if self.database_damaged(e):
+                    break
+                if not isinstance(e, sa.exc.OperationalError):
+                    raise
+                # database restarting or unreachable: retry
                 self.say(f"database error, retrying in 5 s: {str(e.orig or e).strip().splitlines()[0]}")
                 self.stop.wait(5)
                 continue
@@ -165,7 +195,11 @@ class Slot:
         while True:
             try:
                 return write()
-            except (sa.exc.OperationalError, sa.exc.InterfaceError, StorageUnavailable) as e:
+            except (sa.exc.DBAPIError, StorageUnavailable) as e:
+                if self.database_damaged(e):
+                    return None
+                if not isinstance(e, (sa.exc.OperationalError, sa.exc.InterfaceError, StorageUnavailable)):
+                    raise
                 if time.monotonic() - start > limit_s:
                     self.say(f"{label}: giving up writing after {limit_s:.0f} s: {storage_error(e, self.eng)}")
                     return None
@@ -224,6 +258,7 @@ class Slot:
                     outcome, detail = "failed", traceback.format_exc()
                     machine_fault = _machine_fault(e, self.eng)
                     traceback.print_exc()
+                    self.database_damaged(e)
                 try:
                     log.flush()
                 except Exception:  # noqa: BLE001
@@ -240,8 +275,8 @@ class Slot:
         if outcome == "failed" and machine_fault is not None:
             # the machine's fault, not the job's: back to the queue without using up an attempt
             outcome, detail = "interrupted", None
-            self.say(f"{label}: {machine_fault}; re-queued without using an attempt, pausing 30 s")
-            self.backoff = 30.0
+            self.say(f"{label}: {machine_fault}; re-queued without using an attempt, pausing {FAULT_PAUSE_S:.0f} s")
+            self.backoff = FAULT_PAUSE_S
         if outcome == "unwritten":
             self.say(f"{label}: its metrics could not be written; its output is in {log_path}; it stays "
                      "running and is retried once its lease expires")
@@ -296,7 +331,12 @@ class _Heartbeat:
         sys.stdout.flush()
         sys.stderr.flush()
         with self.lock:
-            self.upload()
+            try:
+                if not self.slot.db_lost:
+                    self.upload()
+            except sa.exc.DBAPIError as e:  # the log file stays; the next attempt's upload is separate
+                if not self.slot.database_damaged(e):
+                    print(f"uploading the job's log failed: {storage_error(e, self.slot.eng)}", file=sys.stderr)
             self.job = None
             if self.bar is not None:
                 self.bar.close()
@@ -318,6 +358,8 @@ class _Heartbeat:
                     self._progress_line(log, self.job[2])
                     self.upload()
                 except Exception as e:  # noqa: BLE001 - a flaky database must not kill the job; the lease decides
+                    if self.slot.database_damaged(e):
+                        continue  # the job checkpoints at its next step and stops
                     print(f"heartbeat failed: {e}", file=sys.stderr)
                 self._show(claim, log)
 
@@ -439,7 +481,7 @@ def main(argv=None) -> int:
                     args.poll, progress, args.index, args.flush, args.threads)
     except DatabaseError as e:
         print(f"jobs.slot: error: {e}", file=sys.stderr)
-        return 1
+        return EXIT_DATABASE_LOST if isinstance(e, DamagedDatabase) else 1
 
     sigints, stopping = 0, False
 

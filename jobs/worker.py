@@ -18,7 +18,7 @@ import sys
 import time
 
 from . import cli
-from .db import engine, resolve_url
+from .db import check_integrity, engine, resolve_url
 
 
 def visible_gpus() -> list[str]:
@@ -98,7 +98,7 @@ def main() -> int:
     except ValueError as e:
         ap.error(str(e))
     url = resolve_url(args.db)
-    engine(url)  # fail fast, with one line, if the database is unusable
+    check_integrity(engine(url))  # fail fast, with one line, if the database is unusable or damaged
     def start(i: int) -> subprocess.Popen:
         device, env = slots[i]
         # the URL (it may hold a password) goes through the environment, which only this user can
@@ -166,8 +166,8 @@ def _supervise(procs: list[subprocess.Popen], start, stopping, ran_a_job=lambda 
             if codes[i] is not None or (rc := p.poll()) is None:
                 continue
             died = rc not in (0, -signal.SIGTERM, -signal.SIGINT)
-            if rc == 3:  # the slot saw its database file deleted or replaced (jobs.slot said so)
-                print(f"jobs.worker: slot {i} stopped: its database file was deleted or replaced; "
+            if rc == 3:  # the slot saw its database deleted, replaced or damaged (jobs.slot said which)
+                print(f"jobs.worker: slot {i} stopped: its database was deleted, replaced or damaged; "
                       "not restarting it", file=sys.stderr, flush=True)
                 codes[i] = rc
                 continue

@@ -203,3 +203,121 @@ def test_full_disk_under_the_database_loses_nothing_and_costs_no_attempt(tmp_pat
     finally:
         h.close()
         forget_engines(h.url)
+
+
+def _damage_pages(db: Path, first: int, step: int = 1) -> None:
+    """Overwrite most of every ``step``-th page from page ``first`` on (page 1, the header, is kept)."""
+    n = db.stat().st_size // 4096
+    with open(db, "r+b") as f:
+        for page in range(max(first, 1), n, step):
+            f.seek(page * 4096 + 8)
+            f.write(os.urandom(3000))
+
+
+def _finished_db(tmp_path: Path) -> tuple[JobsHarness, Path]:
+    import sqlite3
+
+    db = tmp_path / "results.db"
+    h = JobsHarness(f"sqlite:///{db}", tmp_path)
+    h.submit(h.grid("g", seeds=2, config={"steps": 3000}))
+    h.run_workers()
+    h.submit(h.grid("more", seeds=1, config={"steps": 10}))  # something left for a worker to claim
+    forget_engines(h.url)
+    with sqlite3.connect(db) as c:  # everything in the file itself, nothing in the write-ahead log
+        c.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    return h, db
+
+
+@pytest.mark.parametrize("module", ["jobs.status", "jobs.logs", "jobs.export", "analysis.figures", "jobs.worker"])
+def test_damaged_database_is_one_line_and_exit_2(tmp_path, module):
+    """Damaged metric pages: status used to print normal-looking counts (it reads only the jobs
+    table) and a worker claimed and wrote on. Now every reader and the worker say, in one line,
+    that the file is damaged and how to recover it, and change nothing."""
+    import hashlib
+
+    h, db = _finished_db(tmp_path)
+    n = db.stat().st_size // 4096
+    _damage_pages(db, n // 2, 3)  # the second half of the file: metric rows, not the jobs table
+    digest = hashlib.sha256(db.read_bytes()).hexdigest()
+    args = {"jobs.logs": ["1"], "jobs.export": ["-o", str(tmp_path / "x.jsonl.gz")],
+            "analysis.figures": ["--grid", "g", "--out", str(tmp_path / "fig")],
+            "jobs.worker": ["--devices", "cpu", "--until-empty", "--runs-dir", str(tmp_path / "runs")]}.get(module, [])
+    r = h.cli(module, *args)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert_one_clean_line(r.stderr, f"the database {db} is damaged", ".recover")
+    assert "done" not in r.stdout  # no counts
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == digest
+    assert not (tmp_path / "x.jsonl.gz").exists() and not (tmp_path / "fig").exists()
+
+
+def test_database_damaged_under_a_running_worker_stops_it_with_one_line(tmp_path):
+    """The file is damaged while a job runs: the slot stops claiming, says where the job's output
+    and checkpoint are, exits 3, and the worker does not restart it (no retry mends a damaged
+    file); no traceback reaches the worker's terminal."""
+    import signal
+    import sqlite3
+
+    db = tmp_path / "results.db"
+    h = JobsHarness(f"sqlite:///{db}", tmp_path)
+    try:
+        h.submit(h.grid("g", seeds=3, config={"steps": 4000, "sleep_s": 0.005, "checkpoint_every": 50}))
+        w = h.start("--workers", "1", "--until-empty")
+        h.wait_step(1, 300, timeout=60)
+        forget_engines(h.url)
+        w.signal_group(signal.SIGSTOP)
+        try:
+            with sqlite3.connect(db, timeout=10) as c:
+                c.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            _damage_pages(db, 2)
+        finally:
+            w.signal_group(signal.SIGCONT)
+        rc = w.wait(60)
+        out = w.output()
+        assert rc != 0, out
+        assert f"the database {db} is damaged" in out and "not restarting it" in out, out
+        assert "; restarting it" not in out
+        assert "Traceback" not in out
+        assert "not recorded" in out and "checkpoint in" in out
+    finally:
+        h.close()
+        forget_engines(h.url)
+
+
+def test_full_runs_directory_costs_no_attempt_and_names_the_directory(tmp_path, small_disk):
+    """The runs directory's disk fills up at a checkpoint: the job goes back to the queue without
+    using an attempt, one line names the checkpoint directory, no partial checkpoint is left, and
+    once there is space the job finishes on its first attempt with every metric row."""
+    mnt, grow = small_disk
+    h = JobsHarness(f"sqlite:///{tmp_path / 'results.db'}", tmp_path)
+    h.runs = mnt / "runs"
+    h.env["JOBS_FAULT_PAUSE_S"] = "1"
+    try:
+        # 1.2 MB per checkpoint: the latest and the previous fit in 3 MiB, a third does not
+        h.submit(h.grid("g", seeds=1, max_attempts=1,
+                        config={"steps": 60, "sleep_s": 0.02, "checkpoint_every": 10, "checkpoint_bytes": 1200000}))
+        w = h.start("--until-empty", "--lease", "600")
+        deadline = time.monotonic() + 60
+        while "disk full" not in w.output() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        out = w.output()
+        (job,) = h.jobs("g")
+        ckpt = h.runs / jobs_db_id(h) / str(job["id"]) / "checkpoint"
+        assert f"disk full: {ckpt}" in out and "re-queued without using an attempt" in out, out
+        assert w.alive() and "Traceback" not in out
+        assert not list(ckpt.glob(".ckpt-*"))  # the failed write's temp file is gone
+        grow("64m")
+        assert w.wait(60) == 0, w.output()
+        (job,) = h.jobs("g")
+        assert (job["status"], job["attempt"]) == ("done", 1), job["error"]
+        from jobs_fixtures import assert_selftest_metrics
+
+        assert_selftest_metrics(h, job["id"], 60)
+    finally:
+        h.close()
+        forget_engines(h.url)
+
+
+def jobs_db_id(h: JobsHarness) -> str:
+    from jobs.db import database_id
+
+    return database_id(h.eng)[:12]

@@ -83,8 +83,12 @@ class Logger:
             if latest.exists():
                 os.replace(latest, self.checkpoint_dir / PREVIOUS_FILE)
             os.replace(tmp, latest)
-        except BaseException:
+        except BaseException as e:
             Path(tmp).unlink(missing_ok=True)
+            os_error = _os_error(e)
+            if os_error is not None and os_error.filename is None:
+                # a failed write names no file (torch.save even wraps it in a RuntimeError): say where
+                raise OSError(os_error.errno, os_error.strerror, str(self.checkpoint_dir)) from e
             raise
 
     def load_checkpoint(self) -> Any | None:
@@ -117,6 +121,16 @@ class Logger:
 
     def _may_write(self) -> bool:
         return True
+
+
+def _os_error(e: BaseException | None) -> OSError | None:
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError):
+            return e
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _dump(state, f) -> None:

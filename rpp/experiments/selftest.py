@@ -1,7 +1,7 @@
 """A no-op experiment for checking a cluster and exercising the queue's failure paths.
 
 It logs ``x = step`` and ``y = step ** 2`` each step, sleeps ``sleep_s``, checkpoints
-every ``checkpoint_every`` steps and resumes from its checkpoint, and can be told to
+every ``checkpoint_every`` steps (padded to ``checkpoint_bytes``) and resumes from its checkpoint, and can be told to
 raise (``fail_at_step``), log NaN (``nan_at_step``) or kill its process (``crash_at_step``).
 """
 from __future__ import annotations
@@ -17,6 +17,8 @@ def run(cfg: dict, log) -> dict:
     steps = cfg["steps"]
     log.set_total(steps)
     state = log.load_checkpoint() or {"next_step": 0, "resumed": 0}
+    if cfg["checkpoint_bytes"]:  # ballast, for filling a disk in tests
+        state["ballast"] = b"\0" * cfg["checkpoint_bytes"]
     if state["next_step"]:
         state["resumed"] += 1
         print(f"resuming from step {state['next_step']}")
@@ -54,6 +56,7 @@ EXPERIMENT = Experiment(
         "nan_at_step": Param("int", None, "log y=NaN at this step"),
         "crash_at_step": Param("int", None, "kill the worker process (SIGKILL) at this step"),
         "checkpoint_every": Param("int", 0, "checkpoint every k steps (0: never)", min=0),
+        "checkpoint_bytes": Param("int", 0, "pad each checkpoint with this many bytes", min=0),
         "artefact": Param("bool", False, "write a file and register it as artefact 'selftest_output'"),
         "input": Param("path", None, "an artefact path received through a grid's needs"),
     },
