@@ -294,3 +294,33 @@ def test_frozen_weights_give_the_same_function(task):
         with frozen_weights():
             after = model(x)
     assert not torch.allclose(after, want)
+
+
+@pytest.mark.parametrize("env", ["Hopper-v5", "Walker2d-v5", "Ant-v5"])
+def test_one_to_one_assembly_equals_the_scatter(env, monkeypatch):
+    """Where every entry of W comes from at most one coefficient (the MuJoCo nets' permutation reps),
+    W is one gather; it must equal the general gather-multiply-scatter, values and gradients."""
+    from rpp.nn import RPPLinear
+    from rpp.rl import symmetries
+    from rpp.rl.networks import RPPActor
+
+    sym = symmetries.get(env)
+    torch.manual_seed(0)
+    layers = [m for m in RPPActor(sym).double().modules() if isinstance(m, RPPLinear)]
+    assert any(m.weight_basis._one_to_one for m in layers)  # the fast path is taken somewhere
+    monkeypatch.setattr(HomBasis, "use_one_to_one", False)
+    for m in layers:
+        hb = m.weight_basis
+        if not hb._one_to_one:
+            continue
+        ref = HomBasis(m.rep_out, m.rep_in, dtype=torch.float64)
+        assert ref._sparse and not ref._one_to_one
+        c = torch.randn(hb.dim, dtype=torch.float64, requires_grad=True)
+        g = torch.randn(hb.out_size, hb.in_size, dtype=torch.float64)
+        w1, w2 = hb.assemble(c), ref.assemble(c)
+        torch.testing.assert_close(w1, w2, rtol=0, atol=0)
+        (d1,) = torch.autograd.grad((w1 * g).sum(), c)
+        (d2,) = torch.autograd.grad((w2 * g).sum(), c)
+        torch.testing.assert_close(d1, d2, rtol=1e-15, atol=1e-15)
+        assert hb.assemble(c.detach().float().double()).dtype == torch.float64
+        torch.testing.assert_close(hb.float().assemble(c.detach().float()), w2.detach().float())

@@ -4,7 +4,8 @@
 ``j`` fills the rows ``out_index[a]`` and columns ``in_index[b]`` of ``W`` with
 ``sum_k c[a, b, k] basis[:, :, k]`` for free coefficients ``c`` of shape ``(m_out, m_in, k)``.
 :class:`HomBasis` keeps those blocks as buffers and turns coefficients into ``W`` either with one
-gather-multiply-scatter over the non-zero entries of all blocks (when there are at most
+gather-multiply-scatter over the non-zero entries of all blocks (just a gather and a scale where each
+entry of ``W`` comes from one coefficient, as for permutation reps; when there are at most
 ``max_sparse_nnz`` of them: a few ops per layer, which matters under double backward) or, for
 larger layers, with one small matmul per block and a concatenation of the block values in ``W``'s
 own order (one precomputed gather where the components are scattered). Memory stays
@@ -104,6 +105,8 @@ class HomBasis(nn.Module):
     """Above this many (row run, column run) pieces, W is placed with one gather instead."""
     use_grid = True
     """Place block values by concatenation when the layout allows (else, or if False, one gather)."""
+    use_one_to_one = True
+    """Assemble by one gather when each entry of W comes from at most one coefficient."""
     max_sparse_nnz = 800_000
     """Up to this many nonzero (W entry, coefficient) pairs, :meth:`assemble` is one sparse
     gather-multiply-scatter over all blocks (a few ops instead of several per block; 20 bytes a
@@ -165,6 +168,19 @@ class HomBasis(nn.Module):
             self.register_buffer("sparse_rows", rows.to(device), persistent=False)
             self.register_buffer("sparse_cols", cols.to(device), persistent=False)
             self.register_buffer("sparse_vals", vals.to(device=device, dtype=dtype), persistent=False)
+        # every entry of W from at most one coefficient (permutation reps, e.g. the MuJoCo nets' Z2):
+        # W is then a gather and a scale, with no scatter (several times faster, forward and backward)
+        n = self.out_size * self.in_size
+        self._one_to_one = bool(self._sparse and self.use_one_to_one and bool((rows[1:] != rows[:-1]).all()))
+        if self._one_to_one:
+            self._full = rows.numel() == n  # no entry is structurally zero: no padding coefficient
+            cols1 = torch.full((n,), self.dim, dtype=torch.long)
+            cols1[rows] = cols
+            vals1 = torch.zeros(n, dtype=torch.float64)
+            vals1[rows] = vals
+            self._one_vals64 = vals1
+            self.register_buffer("one_cols", cols1.to(device), persistent=False)
+            self.register_buffer("one_vals", vals1.to(device=device, dtype=dtype), persistent=False)
 
     def _sparse_triplets(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``W.flatten()[rows] += vals * cat(c.flatten())[cols]`` over the nonzero basis entries of
@@ -242,6 +258,9 @@ class HomBasis(nn.Module):
         if self._sparse:
             cur = self.sparse_vals
             self.sparse_vals = self._sparse_vals64.to(device=cur.device, dtype=cur.dtype)
+        if self._one_to_one:
+            cur = self.one_vals
+            self.one_vals = self._one_vals64.to(device=cur.device, dtype=cur.dtype)
         return out
 
     def bases(self) -> list[torch.Tensor]:
@@ -266,8 +285,12 @@ class HomBasis(nn.Module):
                 c = flat
             else:
                 c = torch.cat([c.reshape(-1) for c in coeffs]) if len(coeffs) > 1 else coeffs[0].reshape(-1)
-            vals = c.index_select(0, self.sparse_cols) * self.sparse_vals
-            w = vals.new_zeros(self.out_size * self.in_size).index_add(0, self.sparse_rows, vals)
+            if self._one_to_one:
+                src = c if self._full else torch.cat([c, c.new_zeros(1)])
+                w = src.index_select(0, self.one_cols) * self.one_vals
+            else:
+                vals = c.index_select(0, self.sparse_cols) * self.sparse_vals
+                w = vals.new_zeros(self.out_size * self.in_size).index_add(0, self.sparse_rows, vals)
         elif self._grid is not None:
             w = self._assemble_grid(coeffs)
         else:
