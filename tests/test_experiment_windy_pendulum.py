@@ -79,3 +79,41 @@ def test_models_learn_the_dynamics(tmp_path):
         before = exp.run(untrained, PrintLogger(tmp_path / f"{model}0", every=10**9))["test_mse"]
         after = exp.run(cfg, PrintLogger(tmp_path / model, every=10**9))["test_mse"]
         assert after < 0.5 * before, (model, before, after)
+
+
+def test_original_protocol_data_is_the_exact_flow_up_to_its_solver_error():
+    """The original's targets: dopri5 at rtol 1e-4 in float32. Same initial states and chunks as the
+    exact (1e-9) data for the same seed, within that solver's error, and not identical to it."""
+    from rpp.experiments.windy_pendulum import make_pool_original
+
+    a, b = make_pool_original(200, 3, 0.01), make_chunks(200, 3, 0.01)
+    assert a.shape == b.shape == (200, 5, 12) and a.dtype == np.float32
+    err = float(((a - b) ** 2).mean())
+    assert 0 < err < 1e-5, err  # measured 3e-7: far below every model's MSE (1e-4 and up)
+
+
+def test_original_protocol_splits_one_pool_and_reports_val(tmp_path):
+    """protocol original: one shared pool split per seed (train / val / test disjoint), the models as
+    the original runner built them (full bilinear layers decayed in RPP, xavier MLPs), and the val
+    split reported beside the test split."""
+    from rpp.experiments.models import build_model
+    from rpp.groups import O2eR3
+    from rpp.reps import Scalar
+
+    exp = get("windy_pendulum")
+    cfg = exp.validate({**TINY, "model": "rpp", "protocol": "original", "epochs": 2, "checkpoint_every": 0,
+                        "equiv_prior_var": 100.0, "basic_prior_var": 10.0})
+    out = exp.run(cfg, PrintLogger(tmp_path / "o", every=10**9))
+    assert set(out) >= {"val_mse", "test_mse"} and out["val_mse"] != out["test_mse"]
+    assert "val_mse" not in exp.run(exp.validate({**TINY, "epochs": 1, "checkpoint_every": 0}),
+                                    PrintLogger(tmp_path / "ours", every=10**9))
+    G = O2eR3()
+    m = build_model("rpp", (4 * V)(G), Scalar(G), G,
+                    {**cfg, "bilinear_rank": 0, "bilinear_prior_var": 100.0}, hamiltonian=True)
+    bl = m.network[0].bilinear
+    assert bl.rank is None and bl.prior_var == 100.0
+    penalty = float(bl._prior_penalty().detach())
+    assert penalty == pytest.approx(sum(float((p ** 2).sum()) for p in bl.parameters()) / 200.0)
+    mlp = build_model("mlp", (4 * V)(G), Scalar(G), G, {**cfg, "mlp_init": "xavier"}, hamiltonian=True)
+    lin = [mod for mod in mlp.modules() if isinstance(mod, torch.nn.Linear)]
+    assert all(float(mod.bias.abs().max()) == 0 for mod in lin)

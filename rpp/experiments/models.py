@@ -11,14 +11,33 @@ def build_model(name: str, rep_in: Any, rep_out: Any, group: Any, cfg: dict, ham
     from rpp import nn as rnn
 
     common = dict(ch=cfg["ch"], num_layers=cfg["num_layers"])
+    # optional keys, for experiments that expose them (bilinear_rank 0: emlp's full family)
+    bilinear = {}
+    if "bilinear_rank" in cfg:
+        bilinear["bilinear_rank"] = cfg["bilinear_rank"] or None
     if name == "mlp":
         cls = rnn.MLPH if hamiltonian else rnn.MLP
-        return cls(rep_in, rep_out, group, **common)
+        model = cls(rep_in, rep_out, group, **common)
+        if cfg.get("mlp_init") == "xavier":
+            _xavier_(model)
+        return model
     if name == "emlp":
         cls = rnn.EMLPH if hamiltonian else rnn.EMLP
-        return cls(rep_in, rep_out, group, **common)
+        return cls(rep_in, rep_out, group, **common, **bilinear)
     if name == "rpp":
         cls = rnn.RPPEMLPH if hamiltonian else rnn.RPPEMLP
         return cls(rep_in, rep_out, group, equiv_prior_var=cfg["equiv_prior_var"],
-                   basic_prior_var=cfg["basic_prior_var"], **common)
+                   basic_prior_var=cfg["basic_prior_var"], bilinear_prior_var=cfg.get("bilinear_prior_var"),
+                   **common, **bilinear)
     raise ValueError(f"unknown model {name!r}; choose one of {MODELS}")
+
+
+def _xavier_(model) -> None:
+    """objax's ``Linear`` initialisation (the original code's MLPs): xavier-normal weights, zero biases."""
+    import torch
+
+    with torch.no_grad():
+        for m in model.modules():
+            if isinstance(m, torch.nn.Linear):
+                torch.nn.init.xavier_normal_(m.weight)
+                torch.nn.init.zeros_(m.bias)

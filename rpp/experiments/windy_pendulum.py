@@ -78,6 +78,44 @@ def make_chunks(n: int, seed: int, wind_scale: float, chunk_len: int = 5, dt: fl
     return np.stack([zs[i, s:s + chunk_len] for i, s in enumerate(starts)])
 
 
+POOL_SIZE, POOL_SEED = 5000, 0
+
+
+def make_pool_original(n: int, seed: int, wind_scale: float, chunk_len: int = 5, dt: float = 0.2,
+                       integration_time: float = 30.0) -> np.ndarray:
+    """The original code's data (``hamiltonian_dynamics.py``): ``(n, chunk_len, 12)`` chunks of
+    trajectories integrated in float32 with dopri5 at rtol 1e-4, atol 1.4e-8 (jax ``odeint``'s), 100
+    systems per solve, so the targets carry the solver's error. Generated once and shared by every
+    trial and model, as the original's cached file was."""
+    import torch
+    from torchdiffeq import odeint
+
+    rng = np.random.default_rng(seed)
+    x1 = np.array([0.0, 0.0, -1.5]) + 0.2 * rng.standard_normal((n, 3))
+    x2 = np.array([0.0, 0.0, -3.0]) + 0.2 * rng.standard_normal((n, 3))
+    z0 = np.concatenate([x1, x2, 0.4 * rng.standard_normal((n, 6))], axis=1).astype(np.float32)
+    ts = torch.arange(0.0, integration_time - 1e-6, dt, dtype=torch.float32)
+    w = torch.tensor(WIND, dtype=torch.float32) * wind_scale
+    ez = torch.tensor([0.0, 0.0, 1.0])
+
+    def field(_t, z):
+        x1, x2, p1, p2 = z[:, 0:3], z[:, 3:6], z[:, 6:9], z[:, 9:12]
+        r1 = x1.norm(dim=1, keepdim=True)
+        d = x1 - x2
+        r12 = d.norm(dim=1, keepdim=True)
+        g2 = 2.0 * (r12 - 1.0) * d / r12
+        dx1 = (r1 - 1.0) * x1 / r1 + g2 + ez + w
+        dx2 = -g2 + ez + w
+        return torch.cat([p1, p2, -dx1, -dx2], dim=1)
+
+    with torch.no_grad():
+        zs = torch.cat([odeint(field, torch.from_numpy(z0[i:i + 100]), ts, method="dopri5", rtol=1e-4, atol=1.4e-8)
+                        for i in range(0, n, 100)], dim=1).transpose(0, 1).numpy()  # (n, T, 12)
+    n_chunks = zs.shape[1] // chunk_len
+    starts = rng.integers(0, n_chunks, n) * chunk_len
+    return np.stack([zs[i, s:s + chunk_len] for i, s in enumerate(starts)])
+
+
 def flow(model, z0, ts, method: str, rtol: float):
     """States ``(T, batch, 12)`` of the model's Hamiltonian flow from ``z0`` at times ``ts``."""
     from torchdiffeq import odeint
@@ -96,13 +134,27 @@ def run(cfg: dict, log) -> dict:
     G = {"O2eR3": O2eR3(), "SO2eR3": SO2eR3()}[cfg["group"]]
     rep_in = (4 * V)(G)
     n_tr, n_te = cfg["n_train"], cfg["n_test"]
-    chunks = make_chunks(n_tr + n_te, 1000 + cfg["seed"], cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
-    data = torch.as_tensor(chunks, dtype=torch.float32, device=device)
-    train, test = data[:n_tr], data[n_tr:]
+    original = cfg["protocol"] == "original"
+    val = None
+    if original:  # one pool, a random train / val / test split of it per trial; the paper reported val
+        if n_tr + 2 * n_te > POOL_SIZE:
+            raise ValueError(f"protocol original: n_train + 2 n_test must be at most the pool's {POOL_SIZE}")
+        pool = make_pool_original(POOL_SIZE, POOL_SEED, cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
+        pick = np.random.default_rng(1000 + cfg["seed"]).permutation(POOL_SIZE)
+        data = torch.as_tensor(pool[pick[:n_tr + 2 * n_te]], dtype=torch.float32, device=device)
+        train, val, test = data[:n_tr], data[n_tr:n_tr + n_te], data[n_tr + n_te:]
+        # the original runner's models: emlp's full bilinear layers, decayed with the equivariant
+        # weights in RPP (its penalty covered every parameter not named *_basic); objax-initialised MLPs
+        mcfg = {**cfg, "bilinear_rank": 0, "bilinear_prior_var": cfg["equiv_prior_var"], "mlp_init": "xavier"}
+    else:
+        chunks = make_chunks(n_tr + n_te, 1000 + cfg["seed"], cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
+        data = torch.as_tensor(chunks, dtype=torch.float32, device=device)
+        train, test = data[:n_tr], data[n_tr:]
+        mcfg = cfg
     ts = torch.arange(cfg["chunk_len"], dtype=torch.float32, device=device) * cfg["dt"]
 
     t0 = time.perf_counter()
-    model = build_model(cfg["model"], rep_in, Scalar(G), G, cfg, hamiltonian=True).to(device)
+    model = build_model(cfg["model"], rep_in, Scalar(G), G, mcfg, hamiltonian=True).to(device)
     build_s = time.perf_counter() - t0
     opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
     bs = min(cfg["batch_size"], n_tr)
@@ -111,13 +163,16 @@ def run(cfg: dict, log) -> dict:
         pred = flow(model, batch[:, 0], ts, cfg["method"], cfg["rtol"]).transpose(0, 1)
         return ((pred - batch) ** 2).mean()
 
-    def test_mse() -> float:
+    def split_mse(split) -> float:
         with torch.no_grad():  # the vector field still takes its gradient inside, without a graph
-            return float(sum(mse(b) * len(b) for b in test.split(bs)) / len(test))
+            return float(sum(mse(b) * len(b) for b in split.split(bs)) / len(split))
 
-    if not train_map(model, opt, n_tr, cfg, log, lambda idx: mse(train[idx]), test_mse):
+    if not train_map(model, opt, n_tr, cfg, log, lambda idx: mse(train[idx]), lambda: split_mse(test)):
         return {}
-    return {"test_mse": test_mse(), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
+    out = {"test_mse": split_mse(test), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
+    if val is not None:
+        out["val_mse"] = split_mse(val)
+    return out
 
 
 EXPERIMENT = Experiment(
@@ -126,6 +181,10 @@ EXPERIMENT = Experiment(
     run=run,
     params={
         "model": Param("str", "rpp", "energy network", choices=MODELS),
+        "protocol": Param("str", "ours", "ours: fresh exact data per seed, a test set; original: the "
+                          "original runner's pooled rtol-1e-4 data, val split, full bilinear layers, "
+                          "their weight decay on RPP's bilinear weights, objax MLP init",
+                          choices=("ours", "original")),
         "group": Param("str", "O2eR3", "symmetry group of EMLP / RPP", choices=GROUPS),
         "wind_scale": Param("float", 0.01, "wind strength (0: the exactly O(2)-symmetric pendulum)", min=0),
         "n_train": Param("int", 500, "training chunks", min=1),

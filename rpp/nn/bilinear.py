@@ -106,6 +106,8 @@ class BiLinear(nn.Module):
         init_scale: the effective coefficients ``theta`` start with variance ``init_scale^2 / fan``
             (``fan``: the number of products summed into an output), so unit-variance inputs
             give outputs of standard deviation about ``init_scale``.
+        prior_var: variance of a Gaussian prior on the layer's parameters (``None``: flat, the
+            default; the original RPP pendulum runner decayed them with the equivariant weights).
 
     Shape:
         - Input: ``(*, rep_in.size())``
@@ -119,9 +121,10 @@ class BiLinear(nn.Module):
     """
 
     def __init__(self, rep_in: Any, rep_out: Any, group: Any = None, rank: int | None = 1,
-                 max_copies: int | None = None, init_scale: float = 0.3,
+                 max_copies: int | None = None, init_scale: float = 0.3, prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
         super().__init__()
+        self.prior_var = prior_var
         factory = {"device": device, "dtype": dtype or torch.get_default_dtype()}
         self.in_features, self.out_features = int(rep_in.size()), int(rep_out.size())
         self.init_scale, self.rank, self.max_copies = init_scale, rank, max_copies
@@ -431,6 +434,11 @@ class BiLinear(nn.Module):
         parts = [xt.new_zeros(n_, b) if k < 0 else
                  (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
         return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        from .priors import gaussian_penalty
+
+        return gaussian_penalty(list(self.parameters()), self.prior_var)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

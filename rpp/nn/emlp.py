@@ -52,6 +52,7 @@ class EMLPBlock(nn.Module):
             also applies to the equivariant coefficients of a non-RPP block; ``None``: flat).
         bilinear_rank: rank of the bilinear layer's paths (:class:`BiLinear`; ``None``: emlp's
             full family, ~3x its cost).
+        bilinear_prior_var: prior variance of the bilinear layer's parameters (``None``: flat).
 
     Shape:
         - Input: ``(*, rep_in.size())``
@@ -60,7 +61,7 @@ class EMLPBlock(nn.Module):
 
     def __init__(self, rep_in: Any, rep_out: Any, group: Any, rpp: bool = False,
                  equiv_prior_var: float | None = None, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
-                 bilinear_rank: int | None = 1,
+                 bilinear_rank: int | None = 1, bilinear_prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
         super().__init__()
         factory = {"device": device, "dtype": dtype}
@@ -72,7 +73,7 @@ class EMLPBlock(nn.Module):
         else:
             self.linear = EquivariantLinear(rep_in, grep, prior_var=equiv_prior_var, **factory)
             self.nonlinearity = GatedNonlinearity(rep_out)
-        self.bilinear = BiLinear(grep, grep, group, rank=bilinear_rank, **factory)
+        self.bilinear = BiLinear(grep, grep, group, rank=bilinear_rank, prior_var=bilinear_prior_var, **factory)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         lead = x.shape[:-1]
@@ -98,6 +99,7 @@ class EMLP(nn.Module):
             :meth:`prior_penalty` (``None``: flat prior, penalty 0).
         basic_prior_var: unused by EMLP (the free-path prior of :class:`RPPEMLP`).
         bilinear_rank: rank of the bilinear layers (see :class:`BiLinear`; ``None``: emlp's family).
+        bilinear_prior_var: prior variance of the bilinear layers' parameters (``None``: flat).
         device, dtype: where and in which precision to build the parameters.
 
     Shape:
@@ -116,7 +118,7 @@ class EMLP(nn.Module):
 
     def __init__(self, rep_in: Any, rep_out: Any, group: Any, ch: Any = 384, num_layers: int = 3,
                  equiv_prior_var: float | None = None, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
-                 bilinear_rank: int | None = 1,
+                 bilinear_rank: int | None = 1, bilinear_prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
         super().__init__()
         self.rep_in, self.rep_out, self.G = bind_rep(rep_in, group), bind_rep(rep_out, group), group
@@ -124,7 +126,8 @@ class EMLP(nn.Module):
         reps = [self.rep_in] + hidden_reps(ch, group, num_layers)
         kw = {"equiv_prior_var": equiv_prior_var, "device": device, "dtype": dtype}
         blocks: list[nn.Module] = [EMLPBlock(a, b, group, rpp=self._rpp, basic_prior_var=basic_prior_var,
-                                             bilinear_rank=bilinear_rank, **kw)
+                                             bilinear_rank=bilinear_rank, bilinear_prior_var=bilinear_prior_var,
+                                             **kw)
                                    for a, b in zip(reps, reps[1:])]
         if self._rpp:
             head: nn.Module = RPPLinear(reps[-1], self.rep_out, equiv_prior_var=equiv_prior_var,
@@ -164,7 +167,8 @@ class RPPEMLP(EMLP):
     ``loss = mse + model.prior_penalty() / n_train``.
 
     Args:
-        rep_in, rep_out, group, ch, num_layers, bilinear_rank, device, dtype: as :class:`EMLP`.
+        rep_in, rep_out, group, ch, num_layers, bilinear_rank, bilinear_prior_var, device, dtype: as
+            :class:`EMLP`.
         equiv_prior_var: ``s_eq^2`` (default 1e6).
         basic_prior_var: ``s_basic^2`` (default 3).
 
@@ -183,10 +187,11 @@ class RPPEMLP(EMLP):
 
     def __init__(self, rep_in: Any, rep_out: Any, group: Any, ch: Any = 384, num_layers: int = 3,
                  equiv_prior_var: float = DEFAULT_EQUIV_PRIOR_VAR, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
-                 bilinear_rank: int | None = 1,
+                 bilinear_rank: int | None = 1, bilinear_prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
         super().__init__(rep_in, rep_out, group, ch, num_layers, equiv_prior_var=equiv_prior_var,
-                         basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank, device=device, dtype=dtype)
+                         basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank,
+                         bilinear_prior_var=bilinear_prior_var, device=device, dtype=dtype)
 
     def free_parameters(self) -> list[nn.Parameter]:
         """The non-equivariant parameters (free weights, free biases, free nonlinearity gains)."""
