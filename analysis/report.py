@@ -93,7 +93,8 @@ def register(name: str, grids: tuple[str, ...], build, doc: str) -> None:
 
 
 def _load_rl_tables() -> None:
-    from . import rl  # noqa: F401 - registers its tables (into analysis.report)
+    """Import the analysis modules that register tables of their own."""
+    from . import rl, synthetic  # noqa: F401 - they register their tables (into analysis.report)
     from . import report as canonical  # under `python -m`, this module is __main__, not analysis.report
 
     if canonical.TABLES is not TABLES:

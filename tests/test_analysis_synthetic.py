@@ -1,0 +1,68 @@
+"""analysis.synthetic on a real database: tiny windy pendulum grids under both protocols, run by real
+workers, then the CLI (tables, CSV, figure) and the README table's builder."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from jobs import results
+from jobs.db import engine
+from jobs.grid import load_specs
+from jobs.queue import submit
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_train=32", "config.n_test=32",
+        "config.batch_size=32", "config.eval_every=1", "config.checkpoint_every=0", "config.method=rk4"]
+
+
+@pytest.fixture(scope="module")
+def windy_db(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("synthetic")
+    url = f"sqlite:///{tmp / 'results.db'}"
+    submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum.yaml", ["seeds=[0,1]", *TINY]))
+    submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum_original.yaml",
+                                   ["seeds=[0]", "grid.model=[mlp,rpp]", *TINY]))
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
+                          "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr
+    return url, tmp
+
+
+def test_both_protocols_ran(windy_db):
+    url, _ = windy_db
+    ours, orig = results.jobs(url, "windy_pendulum"), results.jobs(url, "windy_pendulum_original")
+    assert (ours.status == "done").all() and len(ours) == 6
+    assert (orig.status == "done").all() and set(orig.model) == {"mlp", "rpp"}
+    assert orig["summary.val_mse"].notna().all() and "summary.val_mse" not in ours
+
+
+def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
+    url, tmp = windy_db
+    out = subprocess.run([sys.executable, "-m", "analysis.synthetic", "--db", url, "--out", str(tmp / "figs")],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    table = (tmp / "figs" / "windy_pendulum_table.md").read_text().splitlines()
+    assert table[0] == "| protocol | MLP | EMLP | RPP-EMLP | epochs | seeds |"
+    labels = [r.split(" | ")[0].lstrip("| ") for r in table[2:]]
+    assert labels == ["ours: exact data, test split", "original protocol: val split (the paper's number)",
+                      "original protocol: held-out test split", "original code's table (10 trials, val split)"]
+    assert "±" in table[2] and table[2].endswith("| 2 | 2 |")  # two seeds of ours: a spread; 2 epochs
+    csv = pd.read_csv(tmp / "figs" / "windy_pendulum_table.csv")
+    assert {"protocol", "model", "mean", "std", "n"} <= set(csv.columns) and csv["mean"].dtype == float
+    for suffix in ("png", "pdf"):
+        assert (tmp / "figs" / f"windy_pendulum.{suffix}").stat().st_size > 5000
+
+
+def test_readme_table_is_registered(windy_db):
+    from analysis import report
+
+    report._load_rl_tables()
+    assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original")
+    md = report.compute("windy_pendulum_protocols", windy_db[0])
+    assert "original code's table" in md and "0.000936" in md
