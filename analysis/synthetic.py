@@ -1,13 +1,18 @@
 """The synthetic experiments' tables and figures (RPP paper section 5, Figure 2), from the results database.
 
-So far the windy double spring pendulum under both protocols (``rpp.experiments.windy_pendulum``):
-ours (grid ``windy_pendulum``: fresh exact data per seed, a test set) and the original code's
-(grid ``windy_pendulum_original``: its pooled data, its models, its *val* split). Writes:
+The windy double spring pendulum under both protocols (``rpp.experiments.windy_pendulum``): ours
+(grid ``windy_pendulum``: fresh exact data per seed, a test set) and the original code's (grid
+``windy_pendulum_original``: its pooled data, its models, its *val* split); the prior-variance sweeps
+(grids ``prior_var_windy_pendulum``, ``prior_var_modified_inertia``) and RPP's equivariance over
+training (grids ``inertia``, ``windy_pendulum``), each where its grid has finished jobs. Writes:
 
   windy_pendulum_table.md / .csv   rollout MSE per protocol x model (Markdown: mean ± std [min, max]
                                    and seeds; CSV: numeric mean, std, n), beside the original's numbers
   windy_pendulum.png / .pdf        every seed's MSE per model and protocol (log scale), the original's
                                    means as marks
+  prior_var_*.png / .pdf / .csv    heat map of the error over (equivariant x free) prior variance, and
+                                   the error against the free path's prior with MLP / EMLP as lines
+  equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
 
 Examples:
   python -m analysis.synthetic --out figures/
@@ -113,6 +118,100 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
     return written
 
 
+# prior-variance sweeps (Figure 2b): grid, the summary key reported, and the grid with MLP / EMLP references
+ABLATIONS = [("prior_var_windy_pendulum", "val_mse", "windy_pendulum_original", {}),
+             ("prior_var_modified_inertia", "test_mse", "inertia", {"dataset": "modified_inertia"})]
+
+
+def ablation_frame(jobs: pd.DataFrame, key: str) -> pd.DataFrame:
+    """equiv_prior_var x basic_prior_var -> mean, std, n of summary ``key`` over seeds."""
+    done = _done(jobs)
+    g = done.groupby(["equiv_prior_var", "basic_prior_var"])[f"summary.{key}"]
+    return pd.DataFrame({"mean": g.mean(), "std": g.std(), "n": g.count()}).reset_index()
+
+
+def ablation_figure(frame: pd.DataFrame, refs: dict[str, float], title: str, ylabel: str, path: Path) -> list[Path]:
+    """Left: heat map of the mean error (log colour) over the two prior variances; right: error against
+    the free path's prior variance, one line per equivariant prior variance, MLP / EMLP dashed."""
+    import numpy as np
+    from matplotlib.colors import LogNorm
+
+    heat = frame.pivot(index="equiv_prior_var", columns="basic_prior_var", values="mean").sort_index()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    im = a.imshow(heat.values, origin="lower", cmap="viridis", norm=LogNorm(), aspect="auto")
+    a.set(xticks=range(heat.shape[1]), xticklabels=[f"{v:g}" for v in heat.columns],
+          yticks=range(heat.shape[0]), yticklabels=[f"{v:g}" for v in heat.index],
+          xlabel="free-path prior variance (basic_prior_var)", ylabel="equivariant prior variance", title=title)
+    for (i, j), v in np.ndenumerate(heat.values):
+        if np.isfinite(v):
+            a.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=7, color="w")
+    fig.colorbar(im, ax=a, label=ylabel)
+    for ev, d in frame.sort_values("basic_prior_var").groupby("equiv_prior_var"):
+        b.errorbar(d.basic_prior_var, d["mean"], yerr=d["std"].fillna(0), marker="o", ms=3, capsize=2,
+                   label=f"RPP, equivariant var {ev:g}")
+    for k, (name, v) in enumerate(refs.items()):
+        b.axhline(v, color="k", ls=["--", ":"][k % 2], label=name)
+    b.set(xscale="log", yscale="log", xlabel="free-path prior variance (basic_prior_var)", ylabel=ylabel,
+          title=f"{title}: against the free path's prior")
+    b.legend(fontsize="x-small")
+    b.grid(alpha=0.3)
+    written = []
+    for suffix in (".png", ".pdf"):
+        fig.savefig(path.with_suffix(suffix), dpi=150)
+        written.append(path.with_suffix(suffix))
+    plt.close(fig)
+    return written
+
+
+# equivariance learned (section 5.3): RPP's equivariance error over training, per task
+EQUIV_TASKS = [("inertia", {"dataset": "inertia"}, "inertia (exact O(3))"),
+               ("inertia", {"dataset": "modified_inertia"}, "modified inertia (O(2) left)"),
+               ("windy_pendulum", {}, "windy pendulum (O(2) about z broken)")]
+
+
+def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Path]:
+    """RPP's equivariance error against epoch on each task (mean ± std over seeds), and the free path's
+    weight-norm fraction per layer over training."""
+    from .frames import curves
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    for k, (grid, match, label) in enumerate(EQUIV_TASKS):
+        m = metrics.get(grid)
+        if m is None or m.empty:
+            continue
+        m = m[(m.model == "rpp") & (m.status == "done")]
+        for col, v in match.items():
+            m = m[m[col] == v]
+        if m.empty:
+            continue
+        first = m.iloc[0]
+        spe = -(-int(first.n_train) // min(int(first.batch_size), int(first.n_train)))  # steps per epoch
+        c = curves(m, "equivariance_error", [])
+        if c.empty:  # runs from before the error was logged during training
+            continue
+        n = int(c.n.max())
+        epoch = (c.step + 1) / spe  # logged at an epoch's last step
+        a.plot(epoch, c["mean"], color=f"C{k}", label=f"{label} ({n} seed{'s' if n > 1 else ''})")
+        a.fill_between(epoch, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
+                       color=f"C{k}", alpha=0.2, lw=0)
+        layers = sorted(k2 for k2 in m.key.unique() if k2.startswith("free_fraction_L"))
+        for j, key in enumerate(layers):
+            f = curves(m, key, [])
+            b.plot((f.step + 1) / spe, f["mean"], color=f"C{k}", ls=["-", "--", ":", "-."][j % 4],
+                   label=f"{label}, layer {key.removeprefix('free_fraction_L')}")
+    a.set(yscale="log", xlabel="epoch", ylabel="relative equivariance error", title="RPP: equivariance learned")
+    b.set(yscale="log", xlabel="epoch", ylabel="|B| / (|A| + |B|)", title="RPP: free path's share of each layer")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    written = []
+    for suffix in (".png", ".pdf"):
+        fig.savefig(path.with_suffix(suffix), dpi=150)
+        written.append(path.with_suffix(suffix))
+    plt.close(fig)
+    return written
+
+
 def load(db: str | None) -> dict[str, pd.DataFrame]:
     return {g: results.jobs(db, g) for g in dict.fromkeys(g for g, _, _ in ROWS)}
 
@@ -128,6 +227,24 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
     written[0].write_text(markdown(windy_table(jobs)))
     windy_numbers(jobs).to_csv(written[1], index=False)
     written += windy_figure(jobs, out / "windy_pendulum")
+    for grid, key, ref_grid, match in ABLATIONS:
+        abl = results.jobs(db, grid)
+        if _done(abl).empty:
+            continue
+        frame = ablation_frame(abl, key)
+        ref = _done(results.jobs(db, ref_grid))
+        for col, v in match.items():
+            ref = ref[ref[col] == v] if not ref.empty else ref
+        refs = {f"{LABELS[m]} (mean)": ref.loc[ref.model == m, f"summary.{key}"].mean()
+                for m in ("mlp", "emlp") if not ref.empty and (ref.model == m).any()}
+        frame.to_csv(out / f"{grid}.csv", index=False)
+        written.append(out / f"{grid}.csv")
+        written += ablation_figure(frame, refs, grid.removeprefix("prior_var_").replace("_", " "),
+                                   key.replace("_", " "), out / grid)
+    metrics = {g: results.metrics(db, g, keys=["equivariance_error"] + [f"free_fraction_L{i}" for i in range(8)])
+               for g in dict.fromkeys(g for g, _, _ in EQUIV_TASKS)}
+    if any(not m.empty for m in metrics.values()):
+        written += equivariance_figure(metrics, out / "equivariance_learned")
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")
     return written
 

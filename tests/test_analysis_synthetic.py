@@ -27,6 +27,12 @@ def windy_db(tmp_path_factory):
     submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum.yaml", ["seeds=[0,1]", *TINY]))
     submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum_original.yaml",
                                    ["seeds=[0]", "grid.model=[mlp,rpp]", *TINY]))
+    small = ["config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_train=64", "config.n_test=64",
+             "config.batch_size=32", "config.eval_every=1", "config.checkpoint_every=0"]
+    submit(engine(url), load_specs(ROOT / "grids/paper/inertia.yaml", ["seeds=[0]", *small]))
+    submit(engine(url), load_specs(ROOT / "grids/paper/prior_var_modified_inertia.yaml",
+                                   ["seeds=[0]", "grid.equiv_prior_var=[0.5,5.0]", "grid.basic_prior_var=[0.5,5.0]",
+                                    *small]))
     out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
                           "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=900)
@@ -55,8 +61,12 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
     assert "±" in table[2] and table[2].endswith("| 2 | 2 |")  # two seeds of ours: a spread; 2 epochs
     csv = pd.read_csv(tmp / "figs" / "windy_pendulum_table.csv")
     assert {"protocol", "model", "mean", "std", "n"} <= set(csv.columns) and csv["mean"].dtype == float
-    for suffix in ("png", "pdf"):
-        assert (tmp / "figs" / f"windy_pendulum.{suffix}").stat().st_size > 5000
+    for name in ("windy_pendulum", "prior_var_modified_inertia", "equivariance_learned"):
+        for suffix in ("png", "pdf"):
+            assert (tmp / "figs" / f"{name}.{suffix}").stat().st_size > 5000, name
+    heat = pd.read_csv(tmp / "figs" / "prior_var_modified_inertia.csv")
+    assert len(heat) == 4 and set(heat.equiv_prior_var) == {0.5, 5.0} and (heat.n == 1).all()
+    assert not (tmp / "figs" / "prior_var_windy_pendulum.png").exists()  # no runs of that grid
 
 
 def test_readme_table_is_registered(windy_db):

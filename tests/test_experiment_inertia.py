@@ -80,3 +80,26 @@ def test_models_learn_and_report_equivariance(tmp_path):
         assert torch.isfinite(torch.tensor(out[model]["test_mse"]))
     assert out["emlp"]["equivariance_error"] < 1e-4 < out["mlp"]["equivariance_error"]
     assert out["rpp"]["equivariance_error"] > out["emlp"]["equivariance_error"]
+
+
+def test_equivariance_is_logged_as_it_trains(tmp_path):
+    """Every evaluation logs the equivariance error and each RPP layer's free-path fraction (section 5.3's
+    curves); the free fractions start near RPP's 1e-3 init and stay in [0, 1]."""
+    from rpp.experiments import Logger
+
+    seen: list[dict] = []
+
+    class Capture(Logger):
+        def _record(self, step, scalars):
+            seen.append(dict(scalars))
+
+    exp = get("inertia")
+    cfg = exp.validate({"model": "rpp", "ch": 32, "num_layers": 2, "epochs": 4, "eval_every": 2, "n_train": 64,
+                        "n_test": 64, "batch_size": 32, "checkpoint_every": 0})
+    exp.run(cfg, Capture(tmp_path))
+    evals = [s for s in seen if "test_mse" in s]
+    assert len(evals) == 2
+    for s in evals:
+        assert 0 <= s["equivariance_error"] < 1
+        fr = [s[f"free_fraction_L{i}"] for i in range(3)]  # two blocks and the head
+        assert all(0 <= f < 0.1 for f in fr), fr

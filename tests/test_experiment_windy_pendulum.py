@@ -113,7 +113,33 @@ def test_original_protocol_splits_one_pool_and_reports_val(tmp_path):
     bl = m.network[0].bilinear
     assert bl.rank is None and bl.prior_var == 100.0
     penalty = float(bl._prior_penalty().detach())
-    assert penalty == pytest.approx(sum(float((p ** 2).sum()) for p in bl.parameters()) / 200.0)
+    assert penalty == pytest.approx(sum(float((p.detach() ** 2).sum()) for p in bl.parameters()) / 200.0)
     mlp = build_model("mlp", (4 * V)(G), Scalar(G), G, {**cfg, "mlp_init": "xavier"}, hamiltonian=True)
     lin = [mod for mod in mlp.modules() if isinstance(mod, torch.nn.Linear)]
     assert all(float(mod.bias.abs().max()) == 0 for mod in lin)
+
+
+def test_misspecified_groups_run(tmp_path):
+    """Figure 2a's misspecified models: the pendulum with SO(3) (grids/paper/symmetry_pendulum.yaml)
+    and inertia with SL(3) (symmetry_inertia.yaml), at toy size; the SL(3) model's equivariance error
+    is measured under SO(3) and is finite."""
+    exp = get("windy_pendulum")
+    out = exp.run(exp.validate({**TINY, "group": "SO3", "wind_scale": 0.0, "epochs": 1, "checkpoint_every": 0}),
+                  PrintLogger(tmp_path / "p", every=10**9))
+    assert np.isfinite(out["test_mse"])
+    inertia = get("inertia")
+    cfg = inertia.validate({"group": "SL3", "dataset": "inertia", "model": "rpp", "ch": 32, "num_layers": 1,
+                            "epochs": 1, "n_train": 64, "n_test": 64, "batch_size": 32, "checkpoint_every": 0})
+    res = inertia.run(cfg, PrintLogger(tmp_path / "i", every=10**9))
+    assert np.isfinite(res["test_mse"]) and 0 <= res["equivariance_error"] < 1
+
+
+def test_paper_symmetry_grids_expand_as_documented():
+    from jobs.grid import load_specs
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    for name, groups in (("symmetry_pendulum", {"O2eR3", "SO3"}), ("symmetry_inertia", {"O3", "SL3"})):
+        specs = load_specs(root / f"grids/paper/{name}.yaml")
+        assert len(specs) == 60 and {s.config["group"] for s in specs} == groups
+        rpp_mis = [s for s in specs if s.config["model"] == "rpp" and s.config["group"] in ("SO3", "SL3")]
+        assert {s.config["equiv_prior_var"] for s in rpp_mis} == {100.0 if name == "symmetry_pendulum" else 50.0}

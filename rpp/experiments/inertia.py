@@ -15,7 +15,7 @@ from .experiment import Experiment, Param
 from .models import MODELS, build_model
 from .training import train_map
 
-GROUPS = ("O3", "SO3")
+GROUPS = ("O3", "SO3", "SL3")  # SL3: the misspecified group of the paper's Figure 2a (larger than O(3))
 
 
 def make_data(n: int, seed: int, modified: bool, k: int = 5):
@@ -39,14 +39,18 @@ def make_data(n: int, seed: int, modified: bool, k: int = 5):
 def run(cfg: dict, log) -> dict:
     import torch
 
-    from rpp.groups import SO, O
-    from rpp.nn import equivariance_error
+    from rpp.groups import SL, SO, O
+    from rpp.nn import equivariance_error, free_fractions
     from rpp.reps import Scalar, V
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
-    G = {"O3": O(3), "SO3": SO(3)}[cfg["group"]]
+    G = {"O3": O(3), "SO3": SO(3), "SL3": SL(3)}[cfg["group"]]
     rep_in, rep_out = (5 * Scalar + 5 * V)(G), (V**2)(G)
+    # the equivariance error is measured under the data's symmetry where the model's group is not it:
+    # SO(3), the part of O(3) inside SL(3) (SL(3)'s own samples are unbounded shears)
+    G_err = SO(3) if cfg["group"] == "SL3" else G
+    reps_err = ((5 * Scalar + 5 * V)(G_err), (V**2)(G_err)) if G_err is not G else (rep_in, rep_out)
     modified = cfg["dataset"] == "modified_inertia"
     Xtr, Ytr = (t.to(device) for t in make_data(cfg["n_train"], 2 * cfg["seed"], modified))
     Xte, Yte = (t.to(device) for t in make_data(cfg["n_test"], 2 * cfg["seed"] + 1, modified))
@@ -63,12 +67,18 @@ def run(cfg: dict, log) -> dict:
         model.train()
         return ((out - Yte) ** 2).mean().item()
 
+    def evaluate() -> dict[str, float]:
+        """Test MSE, and how equivariant the model is as it trains (the paper's section 5.3)."""
+        res = {"test_mse": test_mse(), "equivariance_error": equivariance_error(model, *reps_err, G_err, Xte[:500])}
+        res.update({f"free_fraction_L{i}": v for i, v in enumerate(free_fractions(model).values())})
+        return res
+
     def batch_mse(idx):
         return ((model(Xtr[idx]) - Ytr[idx]) ** 2).mean()
 
-    if not train_map(model, opt, len(Xtr), cfg, log, batch_mse, test_mse):
+    if not train_map(model, opt, len(Xtr), cfg, log, batch_mse, evaluate):
         return {}
-    err = equivariance_error(model, rep_in, rep_out, G, Xte[:500])
+    err = equivariance_error(model, *reps_err, G_err, Xte[:500])
     return {"test_mse": test_mse(), "equivariance_error": float(err), "build_s": build_s,
             "params": sum(p.numel() for p in model.parameters())}
 

@@ -25,7 +25,7 @@ from .experiment import Experiment, Param
 from .models import MODELS, build_model
 from .training import train_map
 
-GROUPS = ("O2eR3", "SO2eR3")
+GROUPS = ("O2eR3", "SO2eR3", "SO3")  # SO3: misspecified (gravity leaves only O(2) about z)
 WIND = (8.0, 5.0, 0.0)
 
 
@@ -126,12 +126,12 @@ def flow(model, z0, ts, method: str, rtol: float):
 def run(cfg: dict, log) -> dict:
     import torch
 
-    from rpp.groups import O2eR3, SO2eR3
+    from rpp.groups import SO, O2eR3, SO2eR3
     from rpp.reps import Scalar, V
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
-    G = {"O2eR3": O2eR3(), "SO2eR3": SO2eR3()}[cfg["group"]]
+    G = {"O2eR3": O2eR3(), "SO2eR3": SO2eR3(), "SO3": SO(3)}[cfg["group"]]
     rep_in = (4 * V)(G)
     n_tr, n_te = cfg["n_train"], cfg["n_test"]
     original = cfg["protocol"] == "original"
@@ -167,7 +167,19 @@ def run(cfg: dict, log) -> dict:
         with torch.no_grad():  # the vector field still takes its gradient inside, without a graph
             return float(sum(mse(b) * len(b) for b in split.split(bs)) / len(split))
 
-    if not train_map(model, opt, n_tr, cfg, log, lambda idx: mse(train[idx]), lambda: split_mse(test)):
+    from rpp.nn import equivariance_error, free_fractions
+
+    # the energy's invariance under rotations about z, the symmetry the wind breaks (for any model group)
+    G_err = O2eR3()
+    rep_err = (4 * V)(G_err)
+
+    def evaluate() -> dict[str, float]:
+        res = {"test_mse": split_mse(test),
+               "equivariance_error": equivariance_error(model, rep_err, Scalar(G_err), G_err, test[:500, 0])}
+        res.update({f"free_fraction_L{i}": v for i, v in enumerate(free_fractions(model).values())})
+        return res
+
+    if not train_map(model, opt, n_tr, cfg, log, lambda idx: mse(train[idx]), evaluate):
         return {}
     out = {"test_mse": split_mse(test), "build_s": build_s, "params": sum(p.numel() for p in model.parameters())}
     if val is not None:

@@ -7,7 +7,7 @@
 from .basis import HomBasis
 from .bilinear import BiLinear
 from .conv import ConvNet, RPPConv, RPPConvNet
-from .diagnostics import equivariance_error, layer_report, off_equivariant_fraction
+from .diagnostics import equivariance_error, free_fractions, layer_report, off_equivariant_fraction
 from .emlp import EMLP, EMLPH, RPPEMLP, RPPEMLPH, EMLPBlock, hidden_reps
 from .gated import GatedNonlinearity, RPPGatedNonlinearity, gate_indices, gated, swish
 from .hamiltonian import hamiltonian_dynamics
@@ -17,7 +17,7 @@ from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_pen
                      wd_from_prior_var)
 
 __all__ = [
-    "HomBasis", "BiLinear", "ConvNet", "RPPConv", "RPPConvNet", "equivariance_error", "layer_report",
+    "HomBasis", "BiLinear", "ConvNet", "RPPConv", "RPPConvNet", "equivariance_error", "free_fractions", "layer_report",
     "off_equivariant_fraction", "EMLP", "EMLPH", "RPPEMLP", "RPPEMLPH", "EMLPBlock", "hidden_reps",
     "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
     "EquivariantLinear", "RPPLinear", "frozen_weights", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",

@@ -11,7 +11,7 @@ from .basis import HomBasis, bind_rep
 from .gated import RPPGatedNonlinearity
 from .linear import EquivariantLinear, RPPLinear
 
-__all__ = ["equivariance_error", "off_equivariant_fraction", "layer_report"]
+__all__ = ["equivariance_error", "off_equivariant_fraction", "layer_report", "free_fractions"]
 
 
 def _rms(t: torch.Tensor) -> torch.Tensor:
@@ -103,6 +103,18 @@ def layer_report(model: nn.Module, linear_reps: Mapping[str, tuple[Any, Any]] | 
             rows.append({"name": name, "kind": "Linear",
                          "off_fraction": off_equivariant_fraction(m.weight, rin, rout)})
     return rows
+
+
+@torch.no_grad()
+def free_fractions(model: nn.Module) -> dict[str, float]:
+    r"""``|B|_F / (|A|_F + |B|_F)`` of every :class:`RPPLinear` (``A`` its equivariant weight, ``B`` the
+    free one), by module name: how far each layer has left its equivariant subspace (0 at ``B = 0``)."""
+    out = {}
+    for name, m in model.named_modules():
+        if isinstance(m, RPPLinear):
+            a, b = float(m.equivariant_weight().norm()), float(m.weight_basic.norm())
+            out[name] = b / (a + b) if a + b > 0 else float("nan")
+    return out
 
 
 def _float64_basis(hb: HomBasis) -> HomBasis:
