@@ -76,3 +76,10 @@ def test_readme_table_is_registered(windy_db):
     assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original")
     md = report.compute("windy_pendulum_protocols", windy_db[0])
     assert "original code's table" in md and "0.000936" in md
+
+
+def test_synthetic_notebook_executes(windy_db, monkeypatch):
+    from test_analysis import NOTEBOOKS, _execute
+
+    outputs = _execute(NOTEBOOKS / "synthetic.ipynb", monkeypatch, JOBS_DB=windy_db[0])
+    assert any("original code's table" in o.get("data", {}).get("text/markdown", "") for o in outputs)
