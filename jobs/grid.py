@@ -76,7 +76,11 @@ class JobSpec:
 
     @property
     def config_hash(self) -> str:
-        return config_hash(self.grid, self.experiment, self.config)
+        try:
+            identity = get(self.experiment).identity(self.config)
+        except KeyError:
+            identity = self.config
+        return config_hash(self.grid, self.experiment, identity)
 
 
 def config_hash(grid: str, experiment: str, config: dict) -> str:

@@ -22,14 +22,14 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 import torch
 
 __all__ = [
     "Group", "ProductGroup", "SO", "O", "SL", "GL", "Z", "S", "D", "Trivial", "SO13", "SO13p", "O13",
-    "Lorentz", "Embed", "SO2eR3", "O2eR3", "Reflection",
+    "Lorentz", "Embed", "SO2eR3", "O2eR3", "Reflection", "BY_NAME", "by_name",
 ]
 
 _DT = torch.float64
@@ -432,3 +432,17 @@ def SO2eR3() -> Group:
 def O2eR3() -> Group:
     """O(2) (rotations about z and the reflection x -> -x) acting on R^3."""
     return Embed(O(2), 3, slice(2))
+
+
+BY_NAME: dict[str, Callable[[], Group]] = {
+    "O3": lambda: O(3), "SO3": lambda: SO(3), "SL3": lambda: SL(3), "O2eR3": O2eR3, "SO2eR3": SO2eR3,
+}
+"""The groups experiments name in their configs (``group: O3``): one registry for all of them."""
+
+
+def by_name(name: str) -> Group:
+    """The group registered as ``name`` in :data:`BY_NAME` (KeyError naming the known ones)."""
+    try:
+        return BY_NAME[name]()
+    except KeyError:
+        raise KeyError(f"unknown group {name!r}; known: {', '.join(BY_NAME)}") from None

@@ -37,3 +37,25 @@ def test_worker_job_reproduced_by_the_cli(tmp_path):
     ours = {k: v for k, v in job["summary"].items() if k not in TIMINGS}
     assert ours == {k: v for k, v in again.items() if k not in TIMINGS}  # exact floats
     assert set(ours) >= {"test_mse", "equivariance_error"}
+
+
+def test_shipped_jobs_keep_their_identity():
+    """Every job of the reference database validates back to a config whose hash is the one stored:
+    a parameter added since (``Param.since``) must not rename old jobs, or a resubmitted grid would run
+    them again instead of finding them done."""
+    from pathlib import Path
+
+    import sqlalchemy as sa
+
+    from jobs.db import engine, jobs, read
+    from jobs.grid import JobSpec
+    from rpp.experiments import get
+
+    ref = Path(__file__).resolve().parents[1] / "results" / "reference.db"
+    with read(engine(f"sqlite:///{ref}", readers_ok=True)) as conn:
+        rows = conn.execute(sa.select(jobs.c.id, jobs.c.grid, jobs.c.experiment, jobs.c.config,
+                                      jobs.c.config_hash)).all()
+    assert len(rows) > 50
+    for r in rows:
+        cfg = get(r.experiment).validate(r.config)
+        assert JobSpec(r.grid, r.experiment, cfg).config_hash == r.config_hash, (r.grid, r.id)

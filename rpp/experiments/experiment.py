@@ -46,6 +46,9 @@ class Param:
         help: one line for ``--help`` and error messages.
         choices: allowed values, if the parameter is categorical.
         min: inclusive lower bound for numbers.
+        since: for a parameter added after jobs were run without it (the version that added it): at
+            its default it is left out of a job's identity (:meth:`Experiment.identity`), so those
+            jobs keep their hashes and a resubmitted grid still finds them done.
     """
 
     type: str
@@ -53,6 +56,7 @@ class Param:
     help: str = ""
     choices: tuple | None = None
     min: float | None = None
+    since: str | None = None
 
     REQUIRED = object()
 
@@ -101,6 +105,12 @@ class Experiment:
     run: Callable[[dict, Any], dict | None]
     allow_nan: frozenset[str] = field(default_factory=frozenset)
     doc: str = ""
+
+    def identity(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
+        """The part of a validated config that names the job (what its hash is computed from): all of
+        it, less the parameters added later (``Param.since``) that are at their defaults."""
+        return {k: v for k, v in cfg.items()
+                if not (k in self.params and self.params[k].since and v == self.params[k].default)}
 
     def validate(self, cfg: Mapping[str, Any], pending: Iterable[str] = ()) -> dict[str, Any]:
         """Return the full config (defaults filled in), or raise ValidationError naming the key.

@@ -56,7 +56,7 @@ EXPERIMENT = Experiment(
         "nan_at_step": Param("int", None, "log y=NaN at this step"),
         "crash_at_step": Param("int", None, "kill the worker process (SIGKILL) at this step"),
         "checkpoint_every": Param("int", 0, "checkpoint every k steps (0: never)", min=0),
-        "checkpoint_bytes": Param("int", 0, "pad each checkpoint with this many bytes", min=0),
+        "checkpoint_bytes": Param("int", 0, "pad each checkpoint with this many bytes", min=0, since="0.2"),
         "artefact": Param("bool", False, "write a file and register it as artefact 'selftest_output'"),
         "input": Param("path", None, "an artefact path received through a grid's needs"),
     },

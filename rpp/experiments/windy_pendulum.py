@@ -196,7 +196,7 @@ EXPERIMENT = Experiment(
         "protocol": Param("str", "ours", "ours: fresh exact data per seed, a test set; original: the "
                           "original runner's pooled rtol-1e-4 data, val split, full bilinear layers, "
                           "their weight decay on RPP's bilinear weights, objax MLP init",
-                          choices=("ours", "original")),
+                          choices=("ours", "original"), since="0.2"),
         "group": Param("str", "O2eR3", "symmetry group of EMLP / RPP", choices=GROUPS),
         "wind_scale": Param("float", 0.01, "wind strength (0: the exactly O(2)-symmetric pendulum)", min=0),
         "n_train": Param("int", 500, "training chunks", min=1),
