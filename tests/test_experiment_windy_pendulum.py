@@ -116,7 +116,7 @@ def test_original_protocol_splits_one_pool_and_reports_val(tmp_path):
     assert penalty == pytest.approx(sum(float((p.detach() ** 2).sum()) for p in bl.parameters()) / 200.0)
     mlp = build_model("mlp", (4 * V)(G), Scalar(G), G, {**cfg, "mlp_init": "xavier"}, hamiltonian=True)
     lin = [mod for mod in mlp.modules() if isinstance(mod, torch.nn.Linear)]
-    assert all(float(mod.bias.abs().max()) == 0 for mod in lin)
+    assert all(float(mod.bias.detach().abs().max()) == 0 for mod in lin)
 
 
 def test_misspecified_groups_run(tmp_path):

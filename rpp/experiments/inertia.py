@@ -12,7 +12,8 @@ from __future__ import annotations
 import time
 
 from .experiment import Experiment, Param
-from .models import MODELS, build_model
+from .models import build_model
+from .params import group_param, model_params, prior_params, training_params
 from .training import train_map
 
 GROUPS = ("O3", "SO3", "SL3")  # SL3: the misspecified group of the paper's Figure 2a (larger than O(3))
@@ -39,13 +40,13 @@ def make_data(n: int, seed: int, modified: bool, k: int = 5):
 def run(cfg: dict, log) -> dict:
     import torch
 
-    from rpp.groups import SL, SO, O
+    from rpp.groups import SO, by_name
     from rpp.nn import equivariance_error, free_fractions
     from rpp.reps import Scalar, V
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
-    G = {"O3": O(3), "SO3": SO(3), "SL3": SL(3)}[cfg["group"]]
+    G = by_name(cfg["group"])
     rep_in, rep_out = (5 * Scalar + 5 * V)(G), (V**2)(G)
     # the equivariance error is measured under the data's symmetry where the model's group is not it:
     # SO(3), the part of O(3) inside SL(3) (SL(3)'s own samples are unbounded shears)
@@ -90,21 +91,14 @@ EXPERIMENT = Experiment(
     params={
         "dataset": Param("str", "modified_inertia", "inertia (exactly O(3)) or modified_inertia (O(2) about z)",
                          choices=("inertia", "modified_inertia")),
-        "model": Param("str", "rpp", "network", choices=MODELS),
-        "group": Param("str", "O3", "symmetry group of EMLP / RPP", choices=GROUPS),
+        **model_params("rpp", ch=384),
+        "group": group_param("O3", GROUPS),
         "n_train": Param("int", 1000, "training points", min=1),
         "n_test": Param("int", 1000, "test points", min=1),
-        "epochs": Param("int", 500, "passes over the training set", min=1),
-        "batch_size": Param("int", 500, "minibatch size", min=1),
-        "lr": Param("float", 3e-3, "Adam learning rate", min=0),
-        "ch": Param("int", 384, "hidden channels", min=1),
-        "num_layers": Param("int", 3, "hidden layers", min=1),
-        "equiv_prior_var": Param("float", 1e6, "RPP: prior variance of the equivariant path", min=0),
-        # Measured with grids/paper/inertia_prior_ablation.yaml (modified inertia, 500 epochs): test MSE
-        # 0.32 at 1e-5, 0.38 at 1e-4, 2.6 at 1e-3, 5.3-6.0 at 1e-2..1; EMLP 0.85. The original code's
-        # default basic_wd = 1e2 at 1000 examples is 5e-6 in this parameterisation.
-        "basic_prior_var": Param("float", 1e-5, "RPP: prior variance of the free path", min=0),
-        "eval_every": Param("int", 10, "epochs between test evaluations", min=1),
-        "checkpoint_every": Param("int", 50, "epochs between checkpoints (0: never)", min=0),
+        **training_params(epochs=500, eval_every=10),
+        # basic 1e-5 measured with grids/paper/inertia_prior_ablation.yaml (modified inertia, 500 epochs):
+        # test MSE 0.32 at 1e-5, 0.38 at 1e-4, 2.6 at 1e-3, 5.3-6.0 at 1e-2..1; EMLP 0.85. The original
+        # code's default basic_wd = 1e2 at 1000 examples is 5e-6 in this parameterisation.
+        **prior_params(equiv=1e6, basic=1e-5),
     },
 )

@@ -22,7 +22,8 @@ import time
 import numpy as np
 
 from .experiment import Experiment, Param
-from .models import MODELS, build_model
+from .models import build_model
+from .params import group_param, model_params, prior_params, training_params
 from .training import train_map
 
 GROUPS = ("O2eR3", "SO2eR3", "SO3")  # SO3: misspecified (gravity leaves only O(2) about z)
@@ -126,12 +127,12 @@ def flow(model, z0, ts, method: str, rtol: float):
 def run(cfg: dict, log) -> dict:
     import torch
 
-    from rpp.groups import SO, O2eR3, SO2eR3
+    from rpp.groups import O2eR3, by_name
     from rpp.reps import Scalar, V
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
-    G = {"O2eR3": O2eR3(), "SO2eR3": SO2eR3(), "SO3": SO(3)}[cfg["group"]]
+    G = by_name(cfg["group"])
     rep_in = (4 * V)(G)
     n_tr, n_te = cfg["n_train"], cfg["n_test"]
     original = cfg["protocol"] == "original"
@@ -192,28 +193,21 @@ EXPERIMENT = Experiment(
     doc="Windy double spring pendulum: HNN energies MLP vs EMLP vs RPP-EMLP, rollout MSE",
     run=run,
     params={
-        "model": Param("str", "rpp", "energy network", choices=MODELS),
+        **model_params("rpp", ch=128, help="energy network"),
         "protocol": Param("str", "ours", "ours: fresh exact data per seed, a test set; original: the "
                           "original runner's pooled rtol-1e-4 data, val split, full bilinear layers, "
                           "their weight decay on RPP's bilinear weights, objax MLP init",
                           choices=("ours", "original"), since="0.2"),
-        "group": Param("str", "O2eR3", "symmetry group of EMLP / RPP", choices=GROUPS),
+        "group": group_param("O2eR3", GROUPS),
         "wind_scale": Param("float", 0.01, "wind strength (0: the exactly O(2)-symmetric pendulum)", min=0),
         "n_train": Param("int", 500, "training chunks", min=1),
         "n_test": Param("int", 500, "test chunks", min=1),
         "chunk_len": Param("int", 5, "states per chunk", min=2),
         "dt": Param("float", 0.2, "time between states", min=0),
-        "epochs": Param("int", 2000, "passes over the training set", min=1),
-        "batch_size": Param("int", 500, "minibatch size", min=1),
-        "lr": Param("float", 3e-3, "Adam learning rate", min=0),
-        "ch": Param("int", 128, "hidden channels", min=1),
-        "num_layers": Param("int", 3, "hidden layers", min=1),
+        **training_params(epochs=2000, eval_every=20),
         # the original runner's weight decays 1e-4 on both paths at 500 examples: variance 1/(2 n wd) = 10
-        "equiv_prior_var": Param("float", 10.0, "RPP: prior variance of the equivariant path", min=0),
-        "basic_prior_var": Param("float", 10.0, "RPP: prior variance of the free path", min=0),
+        **prior_params(equiv=10.0, basic=10.0),
         "method": Param("str", "dopri5", "torchdiffeq solver of the model's flow", choices=("dopri5", "rk4")),
         "rtol": Param("float", 1e-4, "solver tolerance (dopri5; the original's)", min=0),
-        "eval_every": Param("int", 20, "epochs between test evaluations", min=1),
-        "checkpoint_every": Param("int", 50, "epochs between checkpoints (0: never)", min=0),
     },
 )
