@@ -112,7 +112,7 @@ def test_original_protocol_splits_one_pool_and_reports_val(tmp_path):
                     {**cfg, "bilinear_rank": 0, "bilinear_prior_var": 100.0}, hamiltonian=True)
     bl = m.network[0].bilinear
     assert bl.rank is None and bl.prior_var == 100.0
-    penalty = float(bl._prior_penalty().detach())
+    penalty = float(bl.own_prior_penalty().detach())
     assert penalty == pytest.approx(sum(float((p.detach() ** 2).sum()) for p in bl.parameters()) / 200.0)
     mlp = build_model("mlp", (4 * V)(G), Scalar(G), G, {**cfg, "mlp_init": "xavier"}, hamiltonian=True)
     lin = [mod for mod in mlp.modules() if isinstance(mod, torch.nn.Linear)]

@@ -324,3 +324,27 @@ def test_one_to_one_assembly_equals_the_scatter(env, monkeypatch):
         torch.testing.assert_close(d1, d2, rtol=1e-15, atol=1e-15)
         assert hb.assemble(c.detach().float().double()).dtype == torch.float64
         torch.testing.assert_close(hb.float().assemble(c.detach().float()), w2.detach().float())
+
+
+def test_prior_protocol_is_public():
+    """A user's layer joins a model's prior by defining ``own_prior_penalty`` (the name before 0.2,
+    ``_prior_penalty``, still counts); each module is counted once."""
+    from rpp.nn.priors import prior_penalty
+
+    class Mine(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.full((3,), 2.0))
+
+        def own_prior_penalty(self, include_bias: bool = True):
+            return self.w.pow(2).sum() / 2.0
+
+    class Old(Mine):
+        own_prior_penalty = None
+
+        def _prior_penalty(self, include_bias: bool = True):
+            return self.w.sum()
+
+    mine = Mine()
+    model = torch.nn.Sequential(mine, torch.nn.Linear(2, 2), Old(), mine)
+    assert float(prior_penalty(model)) == pytest.approx(6.0 + 6.0)

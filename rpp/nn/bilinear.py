@@ -435,10 +435,15 @@ class BiLinear(nn.Module):
                  (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
         return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
 
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
         from .priors import gaussian_penalty
 
         return gaussian_penalty(list(self.parameters()), self.prior_var)
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
+        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

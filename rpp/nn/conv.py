@@ -93,7 +93,8 @@ class RPPConv(nn.Module):
             out = lin if out is None else out + lin
         return out
 
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
         def params(m: nn.Module | None) -> list[torch.Tensor]:
             if m is None:
                 return []
@@ -101,6 +102,10 @@ class RPPConv(nn.Module):
 
         return (gaussian_penalty(params(self.conv), self.equiv_prior_var)
                 + gaussian_penalty(params(self.linear), self.basic_prior_var))
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
+        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return (f"image_size={self.image_size}, out_size={self.out_size}, equiv_prior_var={self.equiv_prior_var}, "

@@ -170,8 +170,13 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         _, s_v = torch.split(s, [self.num_gates, self.size])
         return v * torch.addcmul(self._gate_values(s, 0), self.weight_basic.unsqueeze(1), s_v)
 
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
         return gaussian_penalty([self.weight_basic], self.basic_prior_var)
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
+        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return super().extra_repr() + f", basic_prior_var={self.basic_prior_var}"

@@ -91,7 +91,7 @@ class EquivariantLinear(nn.Module):
         rep_out: output representation.
         bias: learn an equivariant bias.
         prior_var: variance ``s_eq^2`` of the Gaussian prior on the coefficients used by
-            :meth:`_prior_penalty`; ``None`` is a flat prior (no penalty).
+            :meth:`own_prior_penalty`; ``None`` is a flat prior (no penalty).
         device, dtype: as for :class:`torch.nn.Linear`.
 
     Shape:
@@ -172,9 +172,14 @@ class EquivariantLinear(nn.Module):
         w = self.weight()
         return w @ xt if bias is None else torch.addmm(bias.unsqueeze(1), w, xt)
 
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
         params = [self.weight_coeff] + ([self.bias_coeff] if include_bias and self.bias_coeff is not None else [])
         return gaussian_penalty(params, self.prior_var)
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
+        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "
@@ -206,7 +211,7 @@ class RPPLinear(EquivariantLinear):
     Examples::
 
         >>> layer = RPPLinear(4 * V, 2 * V + Scalar, basic_prior_var=3.0)   # doctest: +SKIP
-        >>> loss = layer(x).pow(2).mean() + layer._prior_penalty() / n_train
+        >>> loss = layer(x).pow(2).mean() + layer.own_prior_penalty() / n_train
     """
 
     def __init__(self, rep_in: Any, rep_out: Any, bias: bool = True,
@@ -246,9 +251,10 @@ class RPPLinear(EquivariantLinear):
 
         return _frozen(self, "bias", (self.bias_coeff, self.bias_basic), build)
 
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
         basic = [self.weight_basic] + ([self.bias_basic] if include_bias and self.bias_basic is not None else [])
-        return super()._prior_penalty(include_bias) + gaussian_penalty(basic, self.basic_prior_var)
+        return super().own_prior_penalty(include_bias) + gaussian_penalty(basic, self.basic_prior_var)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

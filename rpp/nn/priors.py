@@ -20,10 +20,11 @@ output, so under weight decay it decays to 0 and ``|w_equiv|^2 -> |A|^2``).
 
 (``c_W``, ``c_b``: coefficients of every linear layer's equivariant weight and bias; ``B``,
 ``b_basic``: the free weight and bias of every RPP linear layer; ``g``: the per-channel gains of each
-RPP gated nonlinearity's free swish path). The bilinear layers' coefficients are not included (flat
-prior), as in the original objax/flax layers and its SAC (their ``w`` matches neither suffix); the
-original windy-pendulum runner that produced the paper's table did penalise them, with every
-non-``_basic`` parameter (docs/original-code/synthetic.md). ``prior_penalty(include_bias=False)`` drops
+RPP gated nonlinearity's free swish path). The bilinear layers' coefficients are not included by
+default (flat prior), as in the original objax/flax layers and its SAC (their ``w`` matches neither
+suffix); the original windy-pendulum runner that produced the paper's table did penalise them, with
+every non-``_basic`` parameter (docs/original-code/synthetic.md): ``EMLP(..., bilinear_prior_var=v)``
+gives them a prior. ``prior_penalty(include_bias=False)`` drops
 the two bias terms, which is exactly what the original objax code penalised (its ``w_equiv`` and
 ``w_basic`` variables); the original RPP-conv code penalised biases too (the default here). Without
 the free-bias term a free bias in every layer is unregularised, and on small data sets it overfits
@@ -97,14 +98,16 @@ def gaussian_penalty(tensors: Iterable[torch.Tensor], prior_var: float | None) -
 
 
 def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor | float:
-    """Sum of ``_prior_penalty`` over the submodules of ``model`` that define one.
+    """Sum of ``own_prior_penalty(include_bias)`` over the submodules of ``model`` that define one.
 
-    Every layer defines its own share (see the module docstring); a submodule is counted once
-    even when it is reachable twice.
+    The protocol: a layer with a prior defines ``own_prior_penalty(include_bias=True)``, the negative
+    log prior of its own parameters (not its children's; see the module docstring for what rpp's
+    layers include), and any model built of such layers gets the sum. A submodule is counted once
+    even when it is reachable twice. (``_prior_penalty``, the name before rpp 0.2, is still read.)
     """
     total: torch.Tensor | float = 0.0
     for m in model.modules():
-        own = getattr(m, "_prior_penalty", None)
+        own = getattr(m, "own_prior_penalty", None) or getattr(m, "_prior_penalty", None)
         if own is not None:
             total = total + own(include_bias=include_bias)
     return total
