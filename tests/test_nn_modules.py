@@ -347,4 +347,4 @@ def test_prior_protocol_is_public():
 
     mine = Mine()
     model = torch.nn.Sequential(mine, torch.nn.Linear(2, 2), Old(), mine)
-    assert float(prior_penalty(model)) == pytest.approx(6.0 + 6.0)
+    assert float(prior_penalty(model).detach()) == pytest.approx(6.0 + 6.0)
