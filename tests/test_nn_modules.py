@@ -348,3 +348,17 @@ def test_prior_protocol_is_public():
     mine = Mine()
     model = torch.nn.Sequential(mine, torch.nn.Linear(2, 2), Old(), mine)
     assert float(prior_penalty(model).detach()) == pytest.approx(6.0 + 6.0)
+
+
+def test_emlp_takes_no_rpp_only_arguments():
+    """EMLP has no free path: it refuses basic_prior_var instead of ignoring it; RPPEMLP passes its
+    value to every RPP layer."""
+    from rpp.groups import O
+    from rpp.nn import EMLP, RPPEMLP, RPPGatedNonlinearity, RPPLinear
+
+    G = O(3)
+    with pytest.raises(TypeError, match="basic_prior_var"):
+        EMLP((2 * V)(G), V(G), G, ch=8, num_layers=1, basic_prior_var=1.0)
+    m = RPPEMLP((2 * V)(G), V(G), G, ch=8, num_layers=1, basic_prior_var=0.25)
+    layers = [x for x in m.modules() if isinstance(x, (RPPLinear, RPPGatedNonlinearity))]
+    assert layers and {x.basic_prior_var for x in layers} == {0.25}

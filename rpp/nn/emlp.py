@@ -97,7 +97,6 @@ class EMLP(nn.Module):
         num_layers: number of hidden blocks.
         equiv_prior_var: prior variance of the equivariant coefficients for
             :meth:`prior_penalty` (``None``: flat prior, penalty 0).
-        basic_prior_var: unused by EMLP (the free-path prior of :class:`RPPEMLP`).
         bilinear_rank: rank of the bilinear layers (see :class:`BiLinear`; ``None``: emlp's family).
         bilinear_prior_var: prior variance of the bilinear layers' parameters (``None``: flat).
         device, dtype: where and in which precision to build the parameters.
@@ -117,12 +116,13 @@ class EMLP(nn.Module):
     _rpp = False
 
     def __init__(self, rep_in: Any, rep_out: Any, group: Any, ch: Any = 384, num_layers: int = 3,
-                 equiv_prior_var: float | None = None, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
+                 equiv_prior_var: float | None = None,
                  bilinear_rank: int | None = 1, bilinear_prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
         super().__init__()
         self.rep_in, self.rep_out, self.G = bind_rep(rep_in, group), bind_rep(rep_out, group), group
-        self.equiv_prior_var, self.basic_prior_var = equiv_prior_var, basic_prior_var
+        self.equiv_prior_var = equiv_prior_var
+        basic_prior_var = getattr(self, "basic_prior_var", DEFAULT_BASIC_PRIOR_VAR)  # set first by RPPEMLP
         reps = [self.rep_in] + hidden_reps(ch, group, num_layers)
         kw = {"equiv_prior_var": equiv_prior_var, "device": device, "dtype": dtype}
         blocks: list[nn.Module] = [EMLPBlock(a, b, group, rpp=self._rpp, basic_prior_var=basic_prior_var,
@@ -189,9 +189,10 @@ class RPPEMLP(EMLP):
                  equiv_prior_var: float = DEFAULT_EQUIV_PRIOR_VAR, basic_prior_var: float = DEFAULT_BASIC_PRIOR_VAR,
                  bilinear_rank: int | None = 1, bilinear_prior_var: float | None = None,
                  device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> None:
+        self.basic_prior_var = basic_prior_var  # a plain attribute may precede Module.__init__; EMLP reads it
         super().__init__(rep_in, rep_out, group, ch, num_layers, equiv_prior_var=equiv_prior_var,
-                         basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank,
-                         bilinear_prior_var=bilinear_prior_var, device=device, dtype=dtype)
+                         bilinear_rank=bilinear_rank, bilinear_prior_var=bilinear_prior_var, device=device,
+                         dtype=dtype)
 
     def free_parameters(self) -> list[nn.Parameter]:
         """The non-equivariant parameters (free weights, free biases, free nonlinearity gains)."""
