@@ -39,6 +39,17 @@ def is_error(key: str) -> bool:
     return any(e in key for e in ERRORS)
 
 
+def save_figure(fig, path: Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 150) -> list[Path]:
+    """Write ``fig`` as ``path`` in each format (the suffix of ``path`` is replaced), close it, and
+    return the files written."""
+    written = []
+    for ext in formats:
+        fig.savefig(path.with_suffix(f".{ext}"), dpi=dpi)
+        written.append(path.with_suffix(f".{ext}"))
+    plt.close(fig)
+    return written
+
+
 def plot_curves(metrics, key: str, by: list[str], ax, logy: bool | None = None,
                 xlabel: str = "optimizer step") -> None:
     """Mean ± std over seeds of ``key`` against step, one line per setting (band: ± one std).

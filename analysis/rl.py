@@ -24,6 +24,7 @@ import pandas as pd
 from jobs import results
 from jobs.cli import run
 
+from .figures import save_figure
 from .frames import markdown, spread
 
 MODELS = ["mlp", "rpp_policy", "rpp_policy_critic"]
@@ -138,11 +139,7 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
                        "average return (deterministic)"),
     }
     for name, (curves, models, title, ylabel) in figures.items():
-        fig = plot_returns(curves, models, title, ylabel)
-        for ext in ("png", "pdf"):
-            fig.savefig(out / f"{name}.{ext}", dpi=150)
-            written.append(out / f"{name}.{ext}")
-        plt.close(fig)
+        written += save_figure(plot_returns(curves, models, title, ylabel), out / name)
     print(f"{len(jobs)} mujoco_sac jobs ({', '.join(sorted(jobs.grid.unique()))}); "
           f"wrote {len(written)} files to {out}/")
     return written

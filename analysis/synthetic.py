@@ -30,6 +30,7 @@ import pandas as pd
 from jobs import results
 from jobs.cli import run
 
+from .figures import save_figure
 from .frames import markdown, spread
 
 MODELS = ["mlp", "emlp", "rpp"]
@@ -109,13 +110,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
     ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",
            ylabel="rollout MSE (5 states, dt 0.2)", title="Windy double spring pendulum")
     ax.legend(fontsize="small", loc="upper right")
-    written = []
-    for suffix in (".png", ".pdf"):
-        p = path.with_suffix(suffix)
-        fig.savefig(p, dpi=150)
-        written.append(p)
-    plt.close(fig)
-    return written
+    return save_figure(fig, path)
 
 
 # prior-variance sweeps (Figure 2b): grid, the summary key reported, and the grid with MLP / EMLP references
@@ -155,12 +150,7 @@ def ablation_figure(frame: pd.DataFrame, refs: dict[str, float], title: str, yla
           title=f"{title}: against the free path's prior")
     b.legend(fontsize="x-small")
     b.grid(alpha=0.3)
-    written = []
-    for suffix in (".png", ".pdf"):
-        fig.savefig(path.with_suffix(suffix), dpi=150)
-        written.append(path.with_suffix(suffix))
-    plt.close(fig)
-    return written
+    return save_figure(fig, path)
 
 
 # equivariance learned (section 5.3): RPP's equivariance error over training, per task
@@ -204,12 +194,7 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
     for ax in (a, b):
         ax.grid(alpha=0.3)
         ax.legend(fontsize="x-small")
-    written = []
-    for suffix in (".png", ".pdf"):
-        fig.savefig(path.with_suffix(suffix), dpi=150)
-        written.append(path.with_suffix(suffix))
-    plt.close(fig)
-    return written
+    return save_figure(fig, path)
 
 
 def load(db: str | None) -> dict[str, pd.DataFrame]:
