@@ -7,7 +7,8 @@ from typing import Callable
 
 import sqlalchemy as sa
 
-from .db import BadDatabaseURL, DamagedDatabase, DatabaseError, NoDatabase, damaged_message, is_damaged
+from .db import (BadDatabaseURL, DamagedDatabase, DatabaseError, NewerDatabase, NoDatabase, damaged_message,
+                 is_damaged)
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -22,7 +23,7 @@ def run(prog: str, main: Callable[[], int]) -> None:
     """Run ``main`` and exit with its status; known errors become one line on stderr."""
     try:
         code = main()
-    except (NoDatabase, BadDatabaseURL, DamagedDatabase) as e:
+    except (NoDatabase, BadDatabaseURL, DamagedDatabase, NewerDatabase) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         code = 2
     except DatabaseError as e:

@@ -125,6 +125,27 @@ class BadDatabaseURL(DatabaseError):
     """The URL cannot name a database: malformed, or a backend without an installed driver."""
 
 
+class NewerDatabase(DatabaseError):
+    """The database was written by a newer rpp (its schema version is above this one's)."""
+
+
+SCHEMA_VERSION = 2
+"""The schema this code writes, stored in ``meta`` as ``schema_version``. 1: before it was stored (the
+columns added since are added by :func:`_add_missing_columns`). A writer upgrades an older database
+on open; every command refuses a newer one with one line, before writing anything."""
+
+
+def _check_version(conn: Connection, where: str) -> int | None:
+    """The stored schema version (None: not stored yet); NewerDatabase if this code is too old for it."""
+    if not sa.inspect(conn).has_table("meta"):
+        return None
+    value = conn.execute(sa.select(meta.c.value).where(meta.c.key == "schema_version")).scalar()
+    if value is not None and int(value) > SCHEMA_VERSION:
+        raise NewerDatabase(f"the database {where} has schema version {value}, newer than this rpp's "
+                            f"{SCHEMA_VERSION}: upgrade rpp to use it (nothing was changed)")
+    return None if value is None else int(value)
+
+
 class DamagedDatabase(DatabaseError):
     """The database's own files are damaged (SQLite "malformed", PostgreSQL "data corrupted"): no
     count or result read from it can be trusted, and writing on would bury the damage."""
@@ -227,11 +248,11 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
     if readers_ok:
         _exists_or_raise(url)
     try:
-        eng = _engine(url, key, create)
+        eng = _engine(url, key, create, stamp=not readers_ok)
         if readers_ok:
             _checked(eng, key)
         return eng
-    except DamagedDatabase:
+    except (DamagedDatabase, NewerDatabase):
         raise
     except DatabaseError:
         if not readers_ok:
@@ -259,10 +280,13 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
 
 
 def _checked(eng: Engine, key: str) -> None:
-    """A reader's engine is only handed out over a database whose pages are sound."""
+    """A reader's engine is only handed out over a database whose pages are sound and whose schema
+    this code knows."""
     try:
         check_integrity(eng)
-    except DamagedDatabase:
+        with read(eng) as conn:
+            _check_version(conn, _where(eng))
+    except (DamagedDatabase, NewerDatabase):
         _ENGINES.pop(key, None)
         eng.dispose()
         raise
@@ -288,7 +312,7 @@ def _exists_or_raise(url: str) -> None:
         raise NoDatabase(f"no results database at {_safe(url)} (it has no jobs table; jobs.submit creates one)")
 
 
-def _engine(url: str, key: str, create: bool) -> Engine:
+def _engine(url: str, key: str, create: bool, stamp: bool = True) -> Engine:
     sa_url = _parse(url)
     if sa_url.get_backend_name() == "sqlite":
         db = sa_url.database
@@ -303,13 +327,23 @@ def _engine(url: str, key: str, create: bool) -> Engine:
             with transaction(eng) as conn:
                 if not is_sqlite(conn):  # concurrent workers must not race on CREATE TABLE
                     conn.execute(sa.text("SELECT pg_advisory_xact_lock(7170)"))
+                version = _check_version(conn, _where(eng))
                 metadata.create_all(conn)
                 _add_missing_columns(conn)
                 if conn.execute(sa.select(meta.c.value).where(meta.c.key == "db_id")).scalar() is None:
                     conn.execute(meta.insert().values(key="db_id", value=uuid.uuid4().hex))
+                if version is None and stamp:  # readers leave the file as it is
+                    conn.execute(meta.insert().values(key="schema_version", value=str(SCHEMA_VERSION)))
+                elif version is not None and version < SCHEMA_VERSION and stamp:
+                    conn.execute(meta.update().where(meta.c.key == "schema_version")
+                                 .values(value=str(SCHEMA_VERSION)))
         else:
             with eng.connect() as conn:
                 conn.execute(sa.text("SELECT 1"))
+                _check_version(conn, _where(eng))
+    except NewerDatabase:
+        eng.dispose()
+        raise
     except sa.exc.SQLAlchemyError as e:
         if is_damaged(e):
             raise DamagedDatabase(damaged_message(_where(eng), e)) from None

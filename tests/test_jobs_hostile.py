@@ -321,3 +321,31 @@ def jobs_db_id(h: JobsHarness) -> str:
     from jobs.db import database_id
 
     return database_id(h.eng)[:12]
+
+
+def test_schema_version_is_stamped_and_a_newer_database_refused(tmp_path):
+    """A writer stamps the schema version in meta; a database stamped by a newer rpp is refused by
+    every command with one line, before anything is written."""
+    import hashlib
+    import sqlite3
+
+    from jobs.db import SCHEMA_VERSION
+
+    db = tmp_path / "results.db"
+    h = JobsHarness(f"sqlite:///{db}", tmp_path)
+    h.submit(h.grid("g", seeds=1))
+    forget_engines(h.url)
+    c = sqlite3.connect(db, isolation_level=None)
+    try:
+        assert c.execute("SELECT value FROM meta WHERE key='schema_version'").fetchall() == [(str(SCHEMA_VERSION),)]
+        c.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION + 1),))
+        c.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
+    finally:
+        c.close()
+    digest = hashlib.sha256(db.read_bytes()).hexdigest()
+    for module, args in (("jobs.status", []), ("jobs.submit", [h.grid("g2", seeds=1)]),
+                         ("jobs.worker", ["--until-empty", "--devices", "cpu"]), ("jobs.logs", ["1"])):
+        r = h.cli(module, *args)
+        assert r.returncode == 2, (module, r.stdout, r.stderr)
+        assert_one_clean_line(r.stderr, f"schema version {SCHEMA_VERSION + 1}, newer than this rpp's")
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == digest
