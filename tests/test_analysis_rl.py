@@ -79,3 +79,18 @@ def test_rl_notebook_executes(sac_db, monkeypatch):
     url, _ = sac_db
     outputs = _execute(NOTEBOOKS / "rl.ipynb", monkeypatch, JOBS_DB=url, RPP_RL_GRID="mujoco_sac_smoke")
     assert any("RPP policy + critic" in o.get("data", {}).get("text/markdown", "") for o in outputs)
+
+
+def test_transition_smoke_grid_reads_the_sac_buffer(sac_db):
+    """grids/smoke/mujoco_transition.yaml waits for the smoke SAC grid's mlp job and trains on the
+    replay buffer it published (the needs: path, end to end, with real workers)."""
+    url, tmp = sac_db
+    submit(engine(url), load_specs(ROOT / "grids/smoke/mujoco_transition.yaml"))
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
+                          "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    jobs = results.jobs(url, "mujoco_transition_smoke")
+    assert list(jobs.status) == ["done", "done"], jobs.error.tolist()
+    assert jobs.replay_buffer.str.endswith("replay_buffer.npz").all()
+    assert (jobs["summary.transitions"] == 2000).all() and jobs["summary.rollout_err_h10"].gt(0).all()

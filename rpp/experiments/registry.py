@@ -13,6 +13,7 @@ _MODULES: dict[str, str] = {
     "inertia": "rpp.experiments.inertia",
     "windy_pendulum": "rpp.experiments.windy_pendulum",
     "mujoco_sac": "rpp.experiments.mujoco_sac",
+    "mujoco_transition": "rpp.experiments.mujoco_transition",
 }
 
 

@@ -6,11 +6,12 @@ from typing import Any, Callable
 
 
 def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
-              batch_mse: Callable[[Any], Any], test_mse: Callable[[], "float | dict[str, float]"]) -> bool:
+              batch_mse: Callable[[Any], Any], test_mse: Callable[[], "float | dict[str, float]"],
+              train_key: str = "train_mse") -> bool:
     """Train ``cfg["epochs"]`` passes of minibatches of ``cfg["batch_size"]`` over ``n`` examples on
     ``batch_mse(indices) + model.prior_penalty() / n``, logging ``train_mse`` and ``loss`` per step
     and ``test_mse`` every ``cfg["eval_every"]`` epochs (or every metric of the dict ``test_mse()``
-    returns), checkpointing every ``cfg["checkpoint_every"]``.
+    returns), checkpointing every ``cfg["checkpoint_every"]``. ``train_key`` names the logged batch loss.
 
     Resumes from the job's checkpoint. Returns True when every epoch ran, False when the logger
     asked to stop (then the state is checkpointed and the caller returns ``{}``).
@@ -45,7 +46,7 @@ def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
             loss.backward()
             opt.step()
             step = epoch * steps_per_epoch + i
-            log.log(step, train_mse=err.item(), loss=loss.item())
+            log.log(step, **{train_key: err.item()}, loss=loss.item())
         if (epoch + 1) % cfg["eval_every"] == 0 or epoch + 1 == cfg["epochs"]:
             res = test_mse()
             log.log(step, **(res if isinstance(res, dict) else {"test_mse": res}))
