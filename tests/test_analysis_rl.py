@@ -81,16 +81,38 @@ def test_rl_notebook_executes(sac_db, monkeypatch):
     assert any("RPP policy + critic" in o.get("data", {}).get("text/markdown", "") for o in outputs)
 
 
-def test_transition_smoke_grid_reads_the_sac_buffer(sac_db):
-    """grids/smoke/mujoco_transition.yaml waits for the smoke SAC grid's mlp job and trains on the
-    replay buffer it published (the needs: path, end to end, with real workers)."""
+@pytest.fixture(scope="module")
+def transition_db(sac_db):
+    """grids/smoke/mujoco_transition.yaml on top of the smoke SAC grid: its jobs wait for the mlp SAC job
+    and train on the replay buffer it published (the needs: path, end to end, with real workers)."""
     url, tmp = sac_db
     submit(engine(url), load_specs(ROOT / "grids/smoke/mujoco_transition.yaml"))
     out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
                           "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
+    return url, tmp
+
+
+def test_transition_smoke_grid_reads_the_sac_buffer(transition_db):
+    url, _ = transition_db
     jobs = results.jobs(url, "mujoco_transition_smoke")
     assert list(jobs.status) == ["done", "done"], jobs.error.tolist()
     assert jobs.replay_buffer.str.endswith("replay_buffer.npz").all()
     assert (jobs["summary.transitions"] == 2000).all() and jobs["summary.rollout_err_h10"].gt(0).all()
+
+
+def test_transition_cli_and_notebook(transition_db, monkeypatch):
+    from test_analysis import NOTEBOOKS, _execute
+
+    url, tmp = transition_db
+    out = subprocess.run([sys.executable, "-m", "analysis.transition", "--db", url, "--out", str(tmp / "tr")],
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    table = (tmp / "tr" / "transition_table.md").read_text().splitlines()
+    assert table[0] == "| env | model | error at 10 steps | s / epoch | seeds |"
+    assert [r.split(" | ")[1] for r in table[2:]] == ["MLP", "RPP (verified reps)"]
+    for suffix in ("png", "pdf"):
+        assert (tmp / "tr" / f"transition_rollout.{suffix}").stat().st_size > 5000
+    outputs = _execute(NOTEBOOKS / "transition.ipynb", monkeypatch, JOBS_DB=url)
+    assert any("RPP (verified reps)" in o.get("data", {}).get("text/markdown", "") for o in outputs)
