@@ -98,6 +98,9 @@ class Experiment:
         run: ``run(cfg, log) -> dict`` of summary metrics.
         allow_nan: metric keys that may legitimately be NaN (everything else NaN fails the job).
         doc: one-line description.
+        check: ``check(cfg)`` on a validated config, raising ``OSError`` or ``ValueError`` with one line
+            (e.g. a data set that is not on this machine): a grid fails at submit instead of in a worker.
+        check_key: the parameter a failed ``check`` is reported against.
     """
 
     name: str
@@ -105,6 +108,8 @@ class Experiment:
     run: Callable[[dict, Any], dict | None]
     allow_nan: frozenset[str] = field(default_factory=frozenset)
     doc: str = ""
+    check: Callable[[dict], None] | None = None
+    check_key: str | None = None
 
     def identity(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
         """The part of a validated config that names the job (what its hash is computed from): all of
@@ -137,4 +142,10 @@ class Experiment:
                 if p.default is Param.REQUIRED:
                     raise ValidationError(key, f"required parameter of experiment {self.name!r} is not set")
                 out[key] = p.default
-        return {k: out[k] for k in sorted(out)}
+        out = {k: out[k] for k in sorted(out)}
+        if self.check is not None and not pending:
+            try:
+                self.check(out)
+            except (OSError, ValueError) as e:
+                raise ValidationError(self.check_key, str(e)) from None
+        return out

@@ -14,6 +14,7 @@ _MODULES: dict[str, str] = {
     "windy_pendulum": "rpp.experiments.windy_pendulum",
     "mujoco_sac": "rpp.experiments.mujoco_sac",
     "mujoco_transition": "rpp.experiments.mujoco_transition",
+    "uci": "rpp.experiments.uci",
 }
 
 

@@ -7,11 +7,13 @@ from typing import Any, Callable
 
 def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
               batch_mse: Callable[[Any], Any], test_mse: Callable[[], "float | dict[str, float]"],
-              train_key: str = "train_mse") -> bool:
+              train_key: str = "train_mse", lr_factor: Callable[[int], float] | None = None) -> bool:
     """Train ``cfg["epochs"]`` passes of minibatches of ``cfg["batch_size"]`` over ``n`` examples on
     ``batch_mse(indices) + model.prior_penalty() / n``, logging ``train_mse`` and ``loss`` per step
     and ``test_mse`` every ``cfg["eval_every"]`` epochs (or every metric of the dict ``test_mse()``
-    returns), checkpointing every ``cfg["checkpoint_every"]``. ``train_key`` names the logged batch loss.
+    returns), checkpointing every ``cfg["checkpoint_every"]``. ``train_key`` names the logged batch loss;
+    ``lr_factor(epoch)`` scales the optimiser's initial learning rates for that epoch (a schedule that is
+    a function of the epoch alone, so a resumed run follows it exactly).
 
     Resumes from the job's checkpoint. Returns True when every epoch ran, False when the logger
     asked to stop (then the state is checkpointed and the caller returns ``{}``).
@@ -34,7 +36,14 @@ def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
         torch.set_rng_state(saved["rng"])
         start = saved["epoch"]
     step = start * steps_per_epoch - 1
+    base_lrs = [g.get("initial_lr", g["lr"]) for g in opt.param_groups]
+    if lr_factor is not None:  # kept in the optimiser's state, so a resumed run scales the same rates
+        for g, lr in zip(opt.param_groups, base_lrs):
+            g["initial_lr"] = lr
     for epoch in range(start, cfg["epochs"]):
+        if lr_factor is not None:
+            for g, lr in zip(opt.param_groups, base_lrs):
+                g["lr"] = lr * lr_factor(epoch)
         if log.should_stop():
             log.save_checkpoint(state(epoch))
             return False

@@ -1,0 +1,65 @@
+"""The UCI experiment: its loaders on files in the formats it reads, the grid layout, a missing data set
+refused at submit, the models' paths and priors, and a short run per model."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("sklearn")
+
+from rpp.experiments import PrintLogger, ValidationError, get  # noqa: E402
+from rpp.experiments.uci import as_images, build_net, grid_shape, load  # noqa: E402
+
+
+def test_loaders_read_mat_and_csv_in_file_order(tmp_path):
+    from scipy.io import savemat
+
+    rows = np.arange(40, dtype=float).reshape(8, 5)
+    (tmp_path / "energy").mkdir()
+    savemat(tmp_path / "energy" / "energy.mat", {"data": rows})
+    np.savetxt(tmp_path / "yacht.csv", rows, delimiter=",")
+    np.testing.assert_array_equal(load("energy", tmp_path), rows)
+    np.testing.assert_array_equal(load("yacht", tmp_path), rows)
+    d = load("diabetes", tmp_path)
+    assert d.shape == (442, 11)
+    with pytest.raises(FileNotFoundError, match="concrete.mat"):
+        load("concrete", tmp_path)
+
+
+def test_features_are_zero_padded_row_major_on_the_original_grids():
+    assert grid_shape("energy", 8) == (3, 3) and grid_shape("wine", 11) == (4, 3)
+    assert grid_shape("diabetes", 10) == (4, 4) and grid_shape("yacht", 6) == (3, 2)
+    img = as_images(np.arange(1, 9, dtype=float)[None], (3, 3))
+    np.testing.assert_array_equal(img[0, 0], [[1, 2, 3], [4, 5, 6], [7, 8, 0]])
+
+
+def test_missing_data_set_fails_at_submit_with_one_line(tmp_path):
+    exp = get("uci")
+    with pytest.raises(ValidationError, match=f"dataset: UCI data set 'energy' not found: expected {tmp_path}"):
+        exp.validate({"dataset": "energy", "data_dir": str(tmp_path)})
+    exp.validate({"dataset": "diabetes"})  # bundled: always there
+
+
+def test_models_have_the_paths_and_priors_they_name():
+    from rpp.nn import RPPConv
+
+    cfg = {"ch": 8, "num_layers": 2, "conv_wd": 1e-4, "basic_wd": 1e-2}
+    layers = {m: [x for x in build_net(m, (3, 3), cfg, 100, "cpu").modules() if isinstance(x, RPPConv)]
+              for m in ("conv", "mlp", "rpp")}
+    assert all(x.linear is None for x in layers["conv"]) and all(x.conv is None for x in layers["mlp"])
+    assert all(x.conv is not None and x.linear is not None for x in layers["rpp"])
+    # the original's weight decays as prior variances at 100 examples: 1 / (2 n wd)
+    assert [x.equiv_prior_var for x in layers["rpp"]] == pytest.approx([50.0, 50.0])
+    assert [x.basic_prior_var for x in layers["rpp"]] == pytest.approx([0.5, 0.5])
+    assert all(x.equiv_prior_var is None and x.basic_prior_var is None for x in layers["conv"] + layers["mlp"])
+
+
+@pytest.mark.parametrize("model", ["conv", "mlp", "rpp"])
+def test_short_runs_learn(model, tmp_path):
+    exp = get("uci")
+    base = {"model": model, "ch": 16, "num_layers": 2, "standardize": "zscore", "checkpoint_every": 0,
+            "eval_every": 50, "lr": 3e-3}
+    before = exp.run(exp.validate({**base, "epochs": 1, "lr": 0.0}), PrintLogger(tmp_path / "a", every=10**9))
+    after = exp.run(exp.validate({**base, "epochs": 100}), PrintLogger(tmp_path / "b", every=10**9))
+    assert after["test_rmse"] < 0.9 * before["test_rmse"], (before, after)
+    assert np.isfinite(after["test_nll"]) and after["grid"] == "4x4" and after["n_train"] == 353
