@@ -63,3 +63,32 @@ def test_short_runs_learn(model, tmp_path):
     after = exp.run(exp.validate({**base, "epochs": 100}), PrintLogger(tmp_path / "b", every=10**9))
     assert after["test_rmse"] < 0.9 * before["test_rmse"], (before, after)
     assert np.isfinite(after["test_nll"]) and after["grid"] == "4x4" and after["n_train"] == 353
+
+
+def test_smoke_grid_and_analysis(tmp_path):
+    """grids/smoke/uci.yaml through a real worker, then analysis.images_uci's CLI and the README table builder."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from jobs.db import engine
+    from jobs.grid import load_specs
+    from jobs.queue import submit
+
+    root = Path(__file__).resolve().parents[1]
+    url = f"sqlite:///{tmp_path / 'r.db'}"
+    submit(engine(url), load_specs(root / "grids/smoke/uci.yaml"))
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
+                          "--poll", "0.2", "--runs-dir", str(tmp_path / "runs"), "--progress", "off"],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    out = subprocess.run([sys.executable, "-m", "analysis.images_uci", "--db", url, "--out", str(tmp_path / "f")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    table = (tmp_path / "f" / "uci_table.md").read_text().splitlines()
+    assert table[0] == "| dataset | model | test RMSE | test NLL | epochs | seeds |"
+    assert [r.split(" | ")[1] for r in table[2:]] == ["conv", "MLP", "RPP (conv + FC)"]
+    assert table[2:][0].count("**") + table[2:][1].count("**") + table[2:][2].count("**") == 2  # one best
+    assert (tmp_path / "f" / "uci_test_rmse.png").stat().st_size > 5000

@@ -1,0 +1,118 @@
+"""RPP on data without an exact symmetry (paper 5.4): the UCI tables, from the results database.
+
+Writes, for every ``uci`` grid in the database (or the ``--grid`` ones):
+
+  uci_table.md / .csv     per data set and model (conv, MLP, RPP): test RMSE and Gaussian NLL, mean ± std
+                          [min, max] over seeds (Markdown; CSV: numeric mean, std, n)
+  uci_test_rmse.png / .pdf   every seed's test RMSE per data set and model
+
+(The image half of section 5.4, CIFAR-10, is not built yet.)
+
+Examples:
+  python -m analysis.images_uci --out figures/uci
+  python -m analysis.images_uci --db sqlite:///paper.db --grid uci_diabetes
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from jobs import results
+from jobs.cli import run
+
+from .figures import save_figure
+from .frames import markdown, spread
+
+MODELS = [("conv", "conv"), ("mlp", "MLP"), ("rpp", "RPP (conv + FC)")]
+
+
+def uci_jobs(jobs: pd.DataFrame) -> pd.DataFrame:
+    return jobs[(jobs.experiment == "uci") & (jobs.status == "done")] if not jobs.empty else jobs
+
+
+def table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """dataset x model: test RMSE and NLL over seeds (the lowest mean RMSE of a data set in bold)."""
+    done = uci_jobs(jobs)
+    rows = []
+    for ds, d in done.groupby("dataset"):
+        means = {m: d.loc[d.model == m, "summary.test_rmse"].mean() for m, _ in MODELS}
+        best = min((m for m in means if pd.notna(means[m])), key=means.get, default=None)
+        for m, label in MODELS:
+            a = d[d.model == m]
+            if a.empty:
+                continue
+            rmse = spread(a["summary.test_rmse"], 3)
+            rows.append({"dataset": ds, "model": label, "test RMSE": f"**{rmse}**" if m == best else rmse,
+                         "test NLL": spread(a["summary.test_nll"], 3, bounds=False),
+                         "epochs": str(int(a.epochs.iloc[0])), "seeds": str(a.seed.nunique())})
+    return pd.DataFrame(rows)
+
+
+def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
+    done = uci_jobs(jobs)
+    g = done.groupby(["dataset", "model"])
+    out = pd.DataFrame({"rmse_mean": g["summary.test_rmse"].mean(), "rmse_std": g["summary.test_rmse"].std(),
+                        "nll_mean": g["summary.test_nll"].mean(), "nll_std": g["summary.test_nll"].std(),
+                        "n": g["summary.test_rmse"].count()})
+    return out.reset_index()
+
+
+def figure(jobs: pd.DataFrame, path: Path) -> list[Path]:
+    done = uci_jobs(jobs)
+    sets = sorted(done.dataset.unique())
+    fig, axes = plt.subplots(1, len(sets), figsize=(4.5 * len(sets), 3.8), squeeze=False, constrained_layout=True)
+    for ax, ds in zip(axes[0], sets):
+        d = done[done.dataset == ds]
+        for i, (m, label) in enumerate(MODELS):
+            v = d.loc[d.model == m, "summary.test_rmse"]
+            ax.scatter([i] * len(v), v, s=14, color=f"C{i}")
+            if len(v):
+                ax.hlines(v.mean(), i - 0.25, i + 0.25, color=f"C{i}")
+        ax.set(xticks=range(len(MODELS)), xticklabels=[label for _, label in MODELS], ylabel="test RMSE",
+               title=f"{ds} (each seed; bar: mean)")
+        ax.grid(alpha=0.3, axis="y")
+    return save_figure(fig, path)
+
+
+def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
+    jobs = results.jobs(db, grids)
+    if uci_jobs(jobs).empty:
+        raise SystemExit("analysis.images_uci: error: no finished uci jobs in the database; "
+                         "run python -m jobs.submit grids/paper/uci_diabetes.yaml and python -m jobs.worker")
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "uci_table.md", out / "uci_table.csv"]
+    written[0].write_text(markdown(table(jobs)))
+    numbers(jobs).to_csv(written[1], index=False)
+    written += figure(jobs, out / "uci_test_rmse")
+    print(f"wrote {', '.join(p.name for p in written)} to {out}/")
+    return written
+
+
+def _register() -> None:
+    from .report import register
+
+    register("uci_diabetes", ("uci_diabetes",), lambda j: table(j["uci_diabetes"]),
+             "UCI pipeline on scikit-learn's diabetes: conv vs MLP vs RPP, test RMSE and NLL")
+
+
+_register()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(prog="python -m analysis.images_uci", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--db", metavar="URL", help="database URL (default: $JOBS_DB, else sqlite:///results.db)")
+    ap.add_argument("--grid", action="append", help="only these grids (repeatable; default: every one)")
+    ap.add_argument("--out", default="figures/uci", help="output directory (default: figures/uci)")
+    args = ap.parse_args()
+    matplotlib.use("Agg")
+    regenerate(Path(args.out), args.db, args.grid)
+    return 0
+
+
+if __name__ == "__main__":
+    run("analysis.images_uci", main)
