@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 __all__ = [
-    "Group", "ProductGroup", "SO", "O", "SL", "GL", "Z", "S", "D", "Trivial", "SO13", "SO13p", "O13",
+    "Group", "ProductGroup", "SO", "O", "SL", "GL", "Z", "C", "S", "D", "Trivial", "SO13", "SO13p", "O13",
     "Lorentz", "Embed", "SO2eR3", "O2eR3", "Reflection", "BY_NAME", "by_name",
 ]
 
@@ -134,6 +134,13 @@ class Group:
                     raise ValueError("generators are not block diagonal with respect to the declared blocks")
 
     # ---- properties ---------------------------------------------------------------------------
+    def num_constraints(self) -> int:
+        """How many linear constraints each generator imposes on an equivariant map: the number of
+        discrete generators plus the dimension of the Lie algebra (emlp's ``num_constraints``)."""
+        nd = 0 if self.discrete_generators is None else int(self.discrete_generators.shape[0])
+        nl = 0 if self.lie_algebra is None else int(self.lie_algebra.shape[0])
+        return nd + nl
+
     @property
     def is_orthogonal(self) -> bool:
         """All elements are orthogonal matrices (so V* = V)."""
@@ -349,19 +356,30 @@ def S(n: int) -> Group:
     return Group(f"S({n})", ("S", n), torch.stack(gens) if gens else None, None, d=n)
 
 
+def _rotation(k: int) -> torch.Tensor:
+    """The 2-D rotation by 2 pi / k (exact entries for k = 1, 2, 4)."""
+    if k == 4:
+        return torch.tensor([[0.0, -1.0], [1.0, 0.0]], dtype=_DT)
+    if k == 2:
+        return -torch.eye(2, dtype=_DT)
+    if k == 1:
+        return torch.eye(2, dtype=_DT)
+    th = 2 * np.pi / k
+    return torch.tensor([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]], dtype=_DT)
+
+
+def C(k: int) -> Group:
+    """Cyclic group of order k acting on R^2 by rotations by 2 pi / k (emlp's ``C(k)``; ``Z(k)``
+    is the same abstract group acting on R^k by cyclic shifts)."""
+    k = _check_n(k)
+    return Group(f"C({k})", ("C", k), _rotation(k)[None], None, d=2)
+
+
 def D(k: int) -> Group:
     """Dihedral group of order 2k acting on R^2 (rotation by 2 pi / k and the reflection x -> -x)."""
     k = _check_n(k)
-    th = 2 * np.pi / k
-    R = torch.tensor([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]], dtype=_DT)
-    if k == 4:  # exact entries
-        R = torch.tensor([[0.0, -1.0], [1.0, 0.0]], dtype=_DT)
-    elif k == 2:
-        R = -torch.eye(2, dtype=_DT)
-    elif k == 1:
-        R = torch.eye(2, dtype=_DT)
     M = torch.tensor([[-1.0, 0.0], [0.0, 1.0]], dtype=_DT)
-    return Group(f"D({k})", ("D", k), torch.stack([R, M]), None, d=2)
+    return Group(f"D({k})", ("D", k), torch.stack([_rotation(k), M]), None, d=2)
 
 
 def Reflection(n: int = 1, axes: Iterable[int] = (0,), name: str | None = None) -> Group:

@@ -92,3 +92,19 @@ def test_bad_types():
         Embed("SO(2)", 3, slice(2))
     with pytest.raises(TypeError):
         ProductGroup(SO(2), 3)
+
+
+def test_cyclic_rotation_group_and_constraint_count():
+    """emlp's C(k): rotations of the plane by 2 pi / k, order k; num_constraints counts the generators."""
+    import math
+
+    from rpp.groups import C, D, SO, Z
+
+    G = C(6)
+    (R,) = G.discrete_generators
+    assert torch.allclose(torch.linalg.matrix_power(R, 6), torch.eye(2, dtype=R.dtype), atol=1e-12)
+    assert not torch.allclose(torch.linalg.matrix_power(R, 3), torch.eye(2, dtype=R.dtype))
+    assert math.isclose(float(torch.atan2(R[1, 0], R[0, 0])), 2 * math.pi / 6)
+    assert torch.equal(C(4).discrete_generators[0], D(4).discrete_generators[0])  # exact entries
+    assert C(6).num_constraints() == 1 and D(4).num_constraints() == 2 and SO(3).num_constraints() == 3
+    assert Z(5).num_constraints() == 1

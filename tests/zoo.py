@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from rpp.groups import (D, O, S, SL, SO, SO13, Z, Group, O2eR3, Reflection, SO2eR3, Trivial, O13)
+from rpp.groups import (C, D, O, S, SL, SO, SO13, Z, Group, O2eR3, Reflection, SO2eR3, Trivial, O13)
 from rpp.reps import PseudoScalar, Scalar, T, V
 from rpp.rl import symmetries
 
@@ -47,7 +47,7 @@ GROUPS: list[tuple[str, Group]] = [
     ("O3", O(3)), ("SO3", SO(3)), ("SO2eR3", SO2eR3()), ("O2eR3", O2eR3()), ("SL3", SL(3)),
     ("Z4", Z(4)), ("S5", S(5)), ("D4", D(4)), ("SO2", SO(2)), ("O2", O(2)), ("SO13", SO13()),
     ("Lorentz", O13()), ("Z2xZ2", Z2xZ2), ("custom", custom_group()), ("custom_lie", custom_lie_group()),
-    ("Trivial3", Trivial(3)), ("Ant_Z4", ant_group()),
+    ("Trivial3", Trivial(3)), ("Ant_Z4", ant_group()), ("C6", C(6)),
 ]
 
 # Small reps to run every property over (bound per group in the tests).
