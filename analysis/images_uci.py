@@ -1,4 +1,4 @@
-"""RPP on data without an exact symmetry (paper 5.4): the UCI tables, from the results database.
+"""RPP on data without an exact symmetry (paper 5.4): the UCI and image tables, from the results database.
 
 Writes, for every ``uci`` grid in the database (or the ``--grid`` ones):
 
@@ -6,7 +6,7 @@ Writes, for every ``uci`` grid in the database (or the ``--grid`` ones):
                           [min, max] over seeds (Markdown; CSV: numeric mean, std, n)
   uci_test_rmse.png / .pdf   every seed's test RMSE per data set and model
 
-(The image half of section 5.4, CIFAR-10, is not built yet.)
+  images_table.md / .csv  per data set (cifar10, digits) and model: test accuracy and NLL over seeds
 
 Examples:
   python -m analysis.images_uci --out figures/uci
@@ -52,6 +52,24 @@ def table(jobs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def image_table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """dataset x model: test accuracy (the highest mean in bold) and NLL over seeds (experiment cifar10)."""
+    done = jobs[(jobs.experiment == "cifar10") & (jobs.status == "done")] if not jobs.empty else jobs
+    rows = []
+    for ds, d in done.groupby("dataset"):
+        means = {m: d.loc[d.model == m, "summary.test_accuracy"].mean() for m, _ in MODELS}
+        best = max((m for m in means if pd.notna(means[m])), key=means.get, default=None)
+        for m, label in MODELS:
+            a = d[d.model == m]
+            if a.empty:
+                continue
+            acc = spread(a["summary.test_accuracy"], 3)
+            rows.append({"dataset": ds, "model": label, "test accuracy": f"**{acc}**" if m == best else acc,
+                         "test NLL": spread(a["summary.test_nll"], 3, bounds=False),
+                         "epochs": str(int(a.epochs.iloc[0])), "seeds": str(a.seed.nunique())})
+    return pd.DataFrame(rows)
+
+
 def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
     done = uci_jobs(jobs)
     g = done.groupby(["dataset", "model"])
@@ -80,14 +98,21 @@ def figure(jobs: pd.DataFrame, path: Path) -> list[Path]:
 
 def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
     jobs = results.jobs(db, grids)
-    if uci_jobs(jobs).empty:
-        raise SystemExit("analysis.images_uci: error: no finished uci jobs in the database; "
-                         "run python -m jobs.submit grids/paper/uci_diabetes.yaml and python -m jobs.worker")
+    images = image_table(jobs)
+    if uci_jobs(jobs).empty and images.empty:
+        raise SystemExit("analysis.images_uci: error: no finished uci or cifar10 jobs in the database; run "
+                         "python -m jobs.submit grids/paper/uci_diabetes.yaml (or digits.yaml) and python -m jobs.worker")
     out.mkdir(parents=True, exist_ok=True)
-    written = [out / "uci_table.md", out / "uci_table.csv"]
-    written[0].write_text(markdown(table(jobs)))
-    numbers(jobs).to_csv(written[1], index=False)
-    written += figure(jobs, out / "uci_test_rmse")
+    written = []
+    if not uci_jobs(jobs).empty:
+        written += [out / "uci_table.md", out / "uci_table.csv"]
+        written[0].write_text(markdown(table(jobs)))
+        numbers(jobs).to_csv(written[1], index=False)
+        written += figure(jobs, out / "uci_test_rmse")
+    if not images.empty:
+        (out / "images_table.md").write_text(markdown(images))
+        images.to_csv(out / "images_table.csv", index=False)
+        written += [out / "images_table.md", out / "images_table.csv"]
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")
     return written
 
@@ -97,6 +122,8 @@ def _register() -> None:
 
     register("uci_diabetes", ("uci_diabetes",), lambda j: table(j["uci_diabetes"]),
              "UCI pipeline on scikit-learn's diabetes: conv vs MLP vs RPP, test RMSE and NLL")
+    register("digits", ("digits",), lambda j: image_table(j["digits"]),
+             "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")
 
 
 _register()

@@ -15,6 +15,7 @@ _MODULES: dict[str, str] = {
     "mujoco_sac": "rpp.experiments.mujoco_sac",
     "mujoco_transition": "rpp.experiments.mujoco_transition",
     "uci": "rpp.experiments.uci",
+    "cifar10": "rpp.experiments.images",
 }
 
 
