@@ -173,3 +173,24 @@ def test_mujoco_zoo_reps_sizes():
 def test_bad_input(bad, exc):
     with pytest.raises(exc):
         bad()
+
+
+def test_emlp_style_rep_subclasses_are_refused_where_they_are_defined():
+    """emlp documents custom reps as Rep subclasses with their own rho/size; rpp reads everything from
+    atoms, so such a subclass would silently get a wrong size and an empty basis: it is refused, in one
+    clear error, when the class is defined."""
+    import pytest
+
+    from rpp.reps import Rep
+
+    with pytest.raises(TypeError, match="rpp reps are built from atoms"):
+        class Custom(Rep):  # noqa: F841
+            def rho(self, g):
+                return g
+
+            def size(self):
+                return 3
+
+    class Named(Rep):  # a subclass that only adds behaviour is fine
+        def describe(self):
+            return "named"

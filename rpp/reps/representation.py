@@ -75,6 +75,19 @@ class Rep:
     ``equivariant_basis()``, ``equivariant_projector()``; algebra ``+ * ** >> << .T dual() n*rep``.
     """
 
+    _rpp_internal = True  # the subclasses below; see __init_subclass__
+
+    def __init_subclass__(cls, **kw):
+        # emlp documents custom reps as Rep subclasses with their own rho/size; here a rep is a sum and
+        # product of atoms and everything (bases, gates, layouts) is read from those, so such a subclass
+        # would be silently wrong (a wrong size, an empty basis): refuse it where it is defined
+        super().__init_subclass__(**kw)
+        if not cls.__dict__.get("_rpp_internal") and {"rho", "drho", "size"} & set(cls.__dict__):
+            raise TypeError(
+                f"{cls.__name__}: rpp reps are built from atoms (Scalar, V, V.T, PseudoScalar, their sums, "
+                "products and powers), not by overriding rho/drho/size as in emlp; express the rep through those, "
+                "or act on a group of your own (rpp.groups.Group.from_generators) with V")
+
     # _comps: tuple[(Atom, start)] in the canonical concatenated layout; _perm: None or LongTensor
     # (size,) with own position of canonical position i = _perm[i].
     def __init__(self, comps: Sequence[tuple["Atom", int]] = (), perm: torch.Tensor | None = None,
@@ -387,6 +400,8 @@ class Atom(Rep):
     ``.is_scalar``, ``.prims``, ``.dims`` (dimensions of the tensor factors).
     """
 
+    _rpp_internal = True
+
     def __init__(self, G: Group | None, prims: Iterable[Prim]):
         self.prims = _canonical_prims(G, tuple(prims))
         super().__init__((), None, G)
@@ -527,6 +542,8 @@ def _bkron(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 class DeferredRep(Rep):
     """An unbound compound rep (e.g. a tensor product of sums) whose layout is computed on binding."""
 
+    _rpp_internal = True
+
     def __init__(self, build, name: str):
         self._build, self._name = build, name
         super().__init__((), None, None)
@@ -555,6 +572,8 @@ class DeferredRep(Rep):
 class HomRep(Rep):
     """Hom(rep_in, rep_out) = rep_out (x) rep_in*, vectorised row-major: q = W.reshape(-1),
     W of shape (rep_out.size(), rep_in.size()). Its bases come from :func:`hom_blocks`."""
+
+    _rpp_internal = True
 
     def __init__(self, rep_in: Rep, rep_out: Rep):
         if not isinstance(rep_in, Rep) or not isinstance(rep_out, Rep):
