@@ -37,6 +37,9 @@ def uci_jobs(jobs: pd.DataFrame) -> pd.DataFrame:
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
     """dataset x model: test RMSE and NLL over seeds (the lowest mean RMSE of a data set in bold)."""
     done = uci_jobs(jobs)
+    if "standardize" in done:  # one block of rows per data set and standardisation
+        done = done.assign(dataset=[ds if st == "none" else f"{ds} ({st})"
+                                    for ds, st in zip(done.dataset, done.standardize)])
     rows = []
     for ds, d in done.groupby("dataset"):
         means = {m: d.loc[d.model == m, "summary.test_rmse"].mean() for m, _ in MODELS}
