@@ -62,8 +62,8 @@ def windy_rows(jobs: dict[str, pd.DataFrame], rows=ROWS) -> list[dict]:
 
 
 def windy_table(jobs: dict[str, pd.DataFrame], rows=ROWS) -> pd.DataFrame:
-    """protocol x model: rollout MSE 'mean ± std [min, max]' over seeds, epochs and seeds; the last
-    row is the original's published means."""
+    """protocol x model: rollout MSE 'mean ± std [min, max]' over seeds, the epochs, and the seeds of
+    each model (MLP / EMLP / RPP); the last row is the original's published means."""
     recs = windy_rows(jobs, rows)
     table = []
     for label in dict.fromkeys(r["protocol"] for r in recs):
@@ -72,10 +72,11 @@ def windy_table(jobs: dict[str, pd.DataFrame], rows=ROWS) -> pd.DataFrame:
         for r in mine:
             row[LABELS[r["model"]]] = spread(r["values"], 3)
         row["epochs"] = ", ".join(str(e) for e in sorted({e for r in mine for e in r["epochs"]}))
-        row["seeds"] = str(max(len(r["values"]) for r in mine))
+        counts = {r["model"]: len(r["values"]) for r in mine}
+        row["seeds"] = " / ".join(str(counts.get(m, 0)) for m in MODELS)
         table.append(row)
     table.append({"protocol": "original code's table (10 trials, val split)",
-                  **{LABELS[m]: f"{v:.3g}" for m, v in PAPER.items()}, "epochs": "1000", "seeds": "10"})
+                  **{LABELS[m]: f"{v:.3g}" for m, v in PAPER.items()}, "epochs": "1000", "seeds": "10 / 10 / 10"})
     return pd.DataFrame(table)
 
 

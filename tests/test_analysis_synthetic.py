@@ -58,7 +58,8 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
     labels = [r.split(" | ")[0].lstrip("| ") for r in table[2:]]
     assert labels == ["ours: exact data, test split", "original protocol: val split (the paper's number)",
                       "original protocol: held-out test split", "original code's table (10 trials, val split)"]
-    assert "±" in table[2] and table[2].endswith("| 2 | 2 |")  # two seeds of ours: a spread; 2 epochs
+    assert "±" in table[2] and table[2].endswith("| 2 | 2 / 2 / 2 |")  # two seeds of ours: a spread; 2 epochs
+    assert table[3].endswith("| 1 / 0 / 1 |")  # the original protocol ran MLP and RPP only
     csv = pd.read_csv(tmp / "figs" / "windy_pendulum_table.csv")
     assert {"protocol", "model", "mean", "std", "n"} <= set(csv.columns) and csv["mean"].dtype == float
     for name in ("windy_pendulum", "prior_var_modified_inertia", "equivariance_learned"):
