@@ -362,3 +362,14 @@ def test_emlp_takes_no_rpp_only_arguments():
     m = RPPEMLP((2 * V)(G), V(G), G, ch=8, num_layers=1, basic_prior_var=0.25)
     layers = [x for x in m.modules() if isinstance(x, (RPPLinear, RPPGatedNonlinearity))]
     assert layers and {x.basic_prior_var for x in layers} == {0.25}
+
+
+def test_free_fractions_cover_rpp_convolutions():
+    """``free_fractions`` reports |linear| / (|conv| + |linear|) for an RPPConv with both paths, and
+    nothing for a single-path one."""
+    from rpp.nn import RPPConv, free_fractions
+
+    both = RPPConv(1, 4, 3, image_size=4)
+    a, b = float(both.conv.weight.detach().norm()), float(both.linear.weight.detach().norm())
+    assert free_fractions(torch.nn.Sequential(both)) == {"0": pytest.approx(b / (a + b))}
+    assert free_fractions(torch.nn.Sequential(RPPConv(1, 4, 3, image_size=4, linear=False))) == {}

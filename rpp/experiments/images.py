@@ -106,7 +106,7 @@ def run(cfg: dict, log) -> dict:
     import torch
     import torch.nn.functional as F
 
-    from rpp.nn import RPPConvNet, prior_var_from_wd
+    from rpp.nn import RPPConvNet, free_fractions, prior_var_from_wd
 
     from .training import train_map
 
@@ -159,11 +159,7 @@ def run(cfg: dict, log) -> dict:
 
     def evaluate() -> dict[str, float]:
         res = metrics()
-        blocks = [m for m in net.modules() if hasattr(m, "conv") and hasattr(m, "linear")]
-        for i, m in enumerate(blocks):
-            if m.conv is not None and m.linear is not None:
-                a, b = float(m.conv.weight.detach().norm()), float(m.linear.weight.detach().norm())
-                res[f"free_fraction_L{i}"] = b / (a + b)
+        res.update({f"free_fraction_L{i}": v for i, v in enumerate(free_fractions(net).values())})
         return res
 
     cosine = (lambda e: 0.5 * (1 + math.cos(math.pi * e / epochs))) if cfg["schedule"] == "cosine" else None

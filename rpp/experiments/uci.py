@@ -115,6 +115,8 @@ def build_net(model: str, shape: tuple[int, int], cfg: dict, n_train: int, devic
 def run(cfg: dict, log) -> dict:
     import torch
 
+    from rpp.nn import free_fractions
+
     from .training import train_map
 
     torch.manual_seed(cfg["seed"])
@@ -152,11 +154,7 @@ def run(cfg: dict, log) -> dict:
 
     def evaluate() -> dict[str, float]:
         res = metrics()
-        layers = [m for m in net.modules() if hasattr(m, "conv") and hasattr(m, "linear")]
-        for i, m in enumerate(layers):
-            if m.conv is not None and m.linear is not None:
-                a, b = float(m.conv.weight.detach().norm()), float(m.linear.weight.detach().norm())
-                res[f"free_fraction_L{i}"] = b / (a + b)
+        res.update({f"free_fraction_L{i}": v for i, v in enumerate(free_fractions(net).values())})
         return res
 
     cosine = (lambda e: 0.5 * (1 + math.cos(math.pi * e / epochs))) if cfg["schedule"] == "cosine" else None

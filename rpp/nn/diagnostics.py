@@ -108,12 +108,19 @@ def layer_report(model: nn.Module, linear_reps: Mapping[str, tuple[Any, Any]] | 
 @torch.no_grad()
 def free_fractions(model: nn.Module) -> dict[str, float]:
     r"""``|B|_F / (|A|_F + |B|_F)`` of every :class:`RPPLinear` (``A`` its equivariant weight, ``B`` the
-    free one), by module name: how far each layer has left its equivariant subspace (0 at ``B = 0``)."""
+    free one) and every :class:`RPPConv` with both paths (``A`` the convolution's weight, ``B`` the fully
+    connected one), by module name: how far each layer has left its equivariant subspace (0 at ``B = 0``)."""
+    from .conv import RPPConv
+
     out = {}
     for name, m in model.named_modules():
         if isinstance(m, RPPLinear):
             a, b = float(m.equivariant_weight().norm()), float(m.weight_basic.norm())
-            out[name] = b / (a + b) if a + b > 0 else float("nan")
+        elif isinstance(m, RPPConv) and m.conv is not None and m.linear is not None:
+            a, b = float(m.conv.weight.norm()), float(m.linear.weight.norm())
+        else:
+            continue
+        out[name] = b / (a + b) if a + b > 0 else float("nan")
     return out
 
 
