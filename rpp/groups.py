@@ -12,7 +12,14 @@ Families (emlp conventions, so code and numbers carry over):
   ``O13`` = ``Lorentz`` (full Lorentz group) on R^4 with metric diag(-1, 1, 1, 1).
 * ``Embed(G, d, slice)``: G acting on coordinates ``slice`` of R^d, identity elsewhere;
   ``SO2eR3`` / ``O2eR3``: SO(2) / O(2) acting on R^3 about the z axis.
-* ``G1 * G2``: direct product acting block-diagonally on the direct sum of the base spaces.
+* ``G1 * G2`` = ``DirectProduct(G1, G2)``: emlp's direct product, (g1, g2) acting on the tensor product
+  R^(d1 d2) as ``kron(g1, g2)`` (so ``V(G1 * G2)`` has size d1 d2, as in emlp).
+* ``BlockProduct(G1, G2, ...)``: the same abstract group acting block-diagonally on the direct sum
+  R^(d1 + d2): the group of reps that combine reps of different groups (``V(G1) * V(G2)``,
+  ``V(G1) + V(G2)``), where each factor acts on its own coordinate block.
+* emlp's other groups: ``C(k)``, ``DkeR3(k)``, ``Scaling(n)``, ``Parity()``, ``TimeReversal()``,
+  ``SO11p()``, ``O11()``, ``Sp(m)``, ``Cube()``, ``RubiksCube()``, ``ZksZnxZn(k, n)``.
+  ``U(n)`` / ``SU(n)`` are complex and not supported (see :func:`U`).
 * ``Group.from_generators(discrete=..., lie_algebra=..., name=...)``: any custom group.
 
 Groups compare and hash by ``(name, params)`` so they can key caches; custom groups include a
@@ -28,8 +35,9 @@ import numpy as np
 import torch
 
 __all__ = [
-    "Group", "ProductGroup", "SO", "O", "SL", "GL", "Z", "C", "S", "D", "Trivial", "SO13", "SO13p", "O13",
-    "Lorentz", "Embed", "SO2eR3", "O2eR3", "Reflection", "BY_NAME", "by_name",
+    "Group", "DirectProduct", "BlockProduct", "SO", "O", "SL", "GL", "Z", "C", "S", "D", "Trivial", "SO13",
+    "SO13p", "O13", "Lorentz", "Embed", "SO2eR3", "O2eR3", "DkeR3", "Reflection", "Scaling", "Parity",
+    "TimeReversal", "SO11p", "O11", "Sp", "Cube", "RubiksCube", "ZksZnxZn", "U", "SU", "BY_NAME", "by_name",
 ]
 
 _DT = torch.float64
@@ -208,10 +216,12 @@ class Group:
         return self.samples(1)[0]
 
     # ---- algebra ------------------------------------------------------------------------------
-    def __mul__(self, other: "Group") -> "ProductGroup":
+    def __mul__(self, other: "Group") -> "DirectProduct":
+        """emlp's direct product: acts on the tensor product of the base spaces (see :class:`DirectProduct`;
+        :class:`BlockProduct` acts on their direct sum)."""
         if not isinstance(other, Group):
             return NotImplemented
-        return ProductGroup(*self.factors, *other.factors)
+        return DirectProduct(self, other)
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Group) and (self.name, self.params) == (other.name, other.params)
@@ -228,17 +238,50 @@ class Group:
         return f"{self.name}|{self.params!r}|{_digest(self.discrete_generators, self.lie_algebra)}"
 
 
-class ProductGroup(Group):
-    """Direct product G1 x G2 x ... acting block-diagonally on R^(d1 + d2 + ...)."""
+class DirectProduct(Group):
+    """The direct product G1 x G2 acting on the tensor product R^(d1 d2): (g1, g2) -> kron(g1, g2).
+
+    emlp's ``G1 * G2``: discrete generators ``kron(h1, I)``, ``kron(I, h2)``, Lie algebra ``kron(A1, I)``,
+    ``kron(I, A2)``. ``V(G1 * G2)`` is the d1 d2-dimensional tensor product rep, so e.g.
+    ``Hom(V, V)`` of ``Z(2) * Z(2)`` has dimension 4 (the group algebra of Z2 x Z2 on R^4).
+    For the same group acting on the direct sum R^(d1 + d2) use :class:`BlockProduct`.
+
+    Examples:
+        >>> G = Z(2) * Z(2)
+        >>> G.d, repr(G)
+        (4, 'Z(2)xZ(2)')
+    """
+
+    def __init__(self, G1: Group, G2: Group):
+        for g in (G1, G2):
+            if not isinstance(g, Group):
+                raise TypeError(f"DirectProduct factors must be Groups, got {type(g).__name__}")
+        I1, I2 = torch.eye(G1.d, dtype=_DT), torch.eye(G2.d, dtype=_DT)
+        dgs = [torch.kron(h, I2) for h in G1.discrete_generators] + [torch.kron(I1, h) for h in G2.discrete_generators]
+        las = [torch.kron(A, I2) for A in G1.lie_algebra] + [torch.kron(I1, A) for A in G2.lie_algebra]
+        self.G1, self.G2 = G1, G2
+        super().__init__(f"{G1!r}x{G2!r}", ("DirectProduct", (G1.name, G1.params), (G2.name, G2.params)),
+                         torch.stack(dgs) if dgs else None, torch.stack(las) if las else None, d=G1.d * G2.d)
+
+
+class BlockProduct(Group):
+    """The direct product G1 x G2 x ... acting block-diagonally on R^(d1 + d2 + ...).
+
+    Each factor acts on its own coordinate block (``factor_range(i)``); this is the group of the reps
+    that combine reps of different groups (``V(G1) * V(G2)``, ``V(G1) + V(G2)``,
+    ``rep.lift(BlockProduct(G1, G2), factor=i)``). Elements are block-diagonal matrices;
+    ``rep.rho({G1: g1, G2: g2})`` builds one from the factors' elements, as emlp's reps of product groups
+    take a dict. emlp's ``G1 * G2`` is :class:`DirectProduct` (the tensor-product action).
+    """
 
     def __init__(self, *groups: Group):
         flat: list[Group] = []
         for g in groups:
             if not isinstance(g, Group):
-                raise TypeError(f"ProductGroup factors must be Groups, got {type(g).__name__}")
+                raise TypeError(f"BlockProduct factors must be Groups, got {type(g).__name__}")
             flat.extend(g.factors)
         if len(flat) < 2:
-            raise ValueError("a product group needs at least two factors")
+            raise ValueError("a block product needs at least two factors")
         self._factors = tuple(flat)
         d = sum(g.d for g in flat)
         offs = np.cumsum([0] + [g.d for g in flat])
@@ -270,6 +313,27 @@ class ProductGroup(Group):
         if not 0 <= i < len(self._factors):
             raise ValueError(f"factor {i} out of range for {self!r}")
         return self.offsets[i], self.offsets[i + 1]
+
+    def element(self, parts: dict | Sequence[torch.Tensor]) -> torch.Tensor:
+        """The block-diagonal element (..., d, d) of the factors' elements, given in factor order or as a
+        dict {factor group: element(s)} (emlp's form); batched elements broadcast."""
+        if isinstance(parts, dict):
+            missing = [repr(g) for g in dict.fromkeys(self._factors) if g not in parts]
+            if missing:
+                raise ValueError(f"an element of {self!r} needs elements of {', '.join(missing)}")
+            parts = [parts[g] for g in self._factors]
+        parts = [torch.as_tensor(p, dtype=_DT) for p in parts]
+        if len(parts) != len(self._factors):
+            raise ValueError(f"{self!r} has {len(self._factors)} factors, got {len(parts)} elements")
+        for p, g in zip(parts, self._factors):
+            if p.shape[-2:] != (g.d, g.d):
+                raise ValueError(f"an element of {g!r} has shape (..., {g.d}, {g.d}), got {tuple(p.shape)}")
+        batch = torch.broadcast_shapes(*(p.shape[:-2] for p in parts))
+        out = torch.zeros(batch + (self.d, self.d), dtype=_DT)
+        for i, p in enumerate(parts):
+            a, b = self.factor_range(i)
+            out[..., a:b, a:b] = p
+        return out
 
     def __repr__(self) -> str:
         return "(" + self.name + ")"
@@ -450,6 +514,139 @@ def SO2eR3() -> Group:
 def O2eR3() -> Group:
     """O(2) (rotations about z and the reflection x -> -x) acting on R^3."""
     return Embed(O(2), 3, slice(2))
+
+
+def DkeR3(k: int) -> Group:
+    """The dihedral group D(k) acting on R^3 about the z axis (emlp's ``DkeR3``)."""
+    return Embed(D(k), 3, slice(2))
+
+
+def Scaling(n: int) -> Group:
+    """Positive scalings x -> e^t x of R^n (Lie algebra spanned by the identity)."""
+    n = _check_n(n)
+    return Group(f"Scaling({n})", ("Scaling", n), None, torch.eye(n, dtype=_DT)[None], d=n)
+
+
+def Parity() -> Group:
+    """Spatial parity diag(1, -1, -1, -1) on R^(1+3) (time first, as the Lorentz groups)."""
+    P = -torch.eye(4, dtype=_DT)
+    P[0, 0] = 1.0
+    return Group("Parity", ("Parity",), P[None], None, d=4)
+
+
+def TimeReversal() -> Group:
+    """Time reversal diag(-1, 1, 1, 1) on R^(1+3)."""
+    Tr = torch.eye(4, dtype=_DT)
+    Tr[0, 0] = -1.0
+    return Group("TimeReversal", ("TimeReversal",), Tr[None], None, d=4)
+
+
+def SO11p() -> Group:
+    """The identity component of the Lorentz group O(1,1) on R^(1+1) (boosts)."""
+    return Group("SO+(1,1)", ("SO11p",), None, torch.tensor([[[0.0, 1.0], [1.0, 0.0]]], dtype=_DT), d=2)
+
+
+def O11() -> Group:
+    """The Lorentz group O(1,1) on R^(1+1): boosts, -I and time reversal diag(-1, 1)."""
+    Tr = torch.eye(2, dtype=_DT)
+    Tr[0, 0] = -1.0
+    return Group("O(1,1)", ("O11",), torch.stack([-torch.eye(2, dtype=_DT), Tr]),
+                 torch.tensor([[[0.0, 1.0], [1.0, 0.0]]], dtype=_DT), d=2)
+
+
+def Sp(m: int) -> Group:
+    """The symplectic group Sp(2m, R) on R^(2m) (emlp's ``Sp(m)``): g^T J g = J, J = [[0, I], [-I, 0]]."""
+    m = _check_n(m)
+    la = torch.zeros(m * (2 * m + 1), 2 * m, 2 * m, dtype=_DT)
+    k = 0
+    for i in range(m):  # [[A, 0], [0, -A^T]]
+        for j in range(m):
+            la[k, i, j] = 1.0
+            la[k, m + j, m + i] = -1.0
+            k += 1
+    for i in range(m):  # [[0, B], [C, 0]] with B, C symmetric
+        for j in range(i + 1):
+            la[k, m + i, j] = la[k, m + j, i] = 1.0
+            k += 1
+            la[k, i, m + j] = la[k, j, m + i] = 1.0
+            k += 1
+    return Group(f"Sp({m})", ("Sp", m), None, la, d=2 * m)
+
+
+def _perm_matrix(perm) -> torch.Tensor:
+    """emlp's ``LazyPerm(perm)``: the matrix P with (P x) = x[perm]."""
+    perm = torch.as_tensor(np.array(perm), dtype=torch.long)
+    return torch.eye(len(perm), dtype=_DT)[perm]
+
+
+def Cube() -> Group:
+    """The 24 rotations of a cube acting on its 6 faces by permutations (emlp's ``Cube``)."""
+    gens = [_perm_matrix([4, 1, 0, 3, 5, 2]), _perm_matrix([3, 0, 2, 5, 4, 1])]
+    return Group("Cube", ("Cube",), torch.stack(gens), None, d=6)
+
+
+def _cube_pad(perm: np.ndarray) -> np.ndarray:
+    padded = np.zeros((6, 9), dtype=perm.dtype)
+    padded[:, :4] = perm.reshape(6, 8)[:, :4]
+    padded[:, 5:] = perm.reshape(6, 8)[:, 4:]
+    return padded
+
+
+def _cube_unpad(padded: np.ndarray) -> np.ndarray:
+    return np.concatenate([padded[:, :4], padded[:, 5:]], -1).reshape(-1)
+
+
+def RubiksCube() -> Group:
+    """The 3x3 Rubik's cube group acting on the 48 movable facelets by permutations, generated by the
+    quarter turns of the six faces (emlp's ``RubiksCube``; faces ordered U, F, R, B, L, D)."""
+    order = _cube_pad(np.arange(48))
+    order[0, :] = np.rot90(order[0].reshape(3, 3), 1).reshape(9)  # the Up face turns
+    frbl = np.array([1, 2, 3, 4])
+    order[frbl, :3] = order[np.roll(frbl, 1), :3]  # and carries the top rows of F, R, B, L
+    up = _cube_unpad(order)
+    rot_front = _cube_pad(np.arange(48))
+    urdl = np.array([0, 2, 5, 4])
+    rot_front[urdl, :] = rot_front[np.roll(urdl, 1), :]
+    rot_front = _cube_unpad(rot_front)
+    rot_back = np.argsort(rot_front)
+    rot_left = _cube_pad(np.arange(48))
+    ufdb = np.array([0, 1, 5, 3])
+    rot_left[ufdb, :] = rot_left[np.roll(ufdb, 1), :]
+    rot_left = _cube_unpad(rot_left)
+    rot_right = np.argsort(rot_left)
+    perms = [up, rot_right[up[rot_left]], rot_back[up[rot_front]], rot_left[up[rot_right]],
+             rot_front[up[rot_back]], rot_right[rot_right[up[rot_left[rot_left]]]]]
+    return Group("RubiksCube", ("RubiksCube",), torch.stack([_perm_matrix(p) for p in perms]), None, d=48)
+
+
+def ZksZnxZn(k: int, n: int) -> Group:
+    """Z_k (rotations by 360/k degrees, k in {2, 4}) semidirect Z_n x Z_n (cyclic translations) acting on
+    k n x n images stacked (R^(k n n), row-major): the p4 / p2 group of the first group-equivariant CNNs
+    (emlp's ``ZksZnxZn``)."""
+    k, n = _check_n(k), _check_n(n)
+    if k not in (2, 4):
+        raise ValueError(f"ZksZnxZn needs k = 2 or 4 (rotations by 180 or 90 degrees), got {k}")
+    In, Ik = torch.eye(n, dtype=_DT), torch.eye(k, dtype=_DT)
+    nshift = torch.roll(In, 1, dims=0)
+    kshift = torch.roll(Ik, 1, dims=0)
+    rot = _perm_matrix(np.rot90(np.arange(n * n).reshape(n, n), 4 // k).reshape(-1))
+    gens = [torch.kron(torch.kron(Ik, nshift), In), torch.kron(torch.kron(Ik, In), nshift), torch.kron(kshift, rot)]
+    return Group(f"ZksZnxZn({k},{n})", ("ZksZnxZn", k, n), torch.stack(gens), None, d=k * n * n)
+
+
+_COMPLEX = ("complex groups are not supported: rpp's reps, bases and layers are real (float64 solver, real "
+            "weights); a unitary group acts on C^n, which as a real group is a subgroup of SO(2n) whose real "
+            "reps mix the real and imaginary parts; use SO(2n) or the group's real form instead")
+
+
+def U(n: int) -> Group:
+    """emlp's unitary group U(n) on C^n: not supported (complex; raises NotImplementedError saying why)."""
+    raise NotImplementedError(f"U({n}): {_COMPLEX}")
+
+
+def SU(n: int) -> Group:
+    """emlp's special unitary group SU(n) on C^n: not supported (complex; see :func:`U`)."""
+    raise NotImplementedError(f"SU({n}): {_COMPLEX}")
 
 
 BY_NAME: dict[str, Callable[[], Group]] = {

@@ -2,8 +2,8 @@
 import pytest
 import torch
 
-from rpp.groups import (D, GL, O, S, SL, SO, SO13, Z, Embed, Group, Lorentz, O2eR3, ProductGroup, SO2eR3,
-                        Trivial)
+from rpp.groups import (D, GL, O, S, SL, SO, SO13, Z, BlockProduct, DirectProduct, Embed, Group, Lorentz, O2eR3,
+                        SO2eR3, Trivial)
 from tests.zoo import GROUPS
 
 torch.set_num_threads(1)
@@ -49,10 +49,10 @@ def test_families_conventions():
 
 
 def test_product_and_embed():
-    G = Z(2) * SO(3)
-    assert isinstance(G, ProductGroup) and G.d == 5 and G.factors == (Z(2), SO(3))
-    assert G.blocks == ((0, 2), (2, 5)) and G == Z(2) * SO(3) and G != SO(3) * Z(2)
-    G3 = (Z(2) * SO(3)) * O(2)
+    G = BlockProduct(Z(2), SO(3))
+    assert G.d == 5 and G.factors == (Z(2), SO(3))
+    assert G.blocks == ((0, 2), (2, 5)) and G == BlockProduct(Z(2), SO(3)) and G != BlockProduct(SO(3), Z(2))
+    G3 = BlockProduct(BlockProduct(Z(2), SO(3)), O(2))
     assert G3.factors == (Z(2), SO(3), O(2)) and G3.d == 7
     g = G.samples(4)
     assert torch.all(g[:, :2, 2:] == 0) and torch.all(g[:, 2:, :2] == 0)
@@ -91,7 +91,9 @@ def test_bad_types():
     with pytest.raises(TypeError):
         Embed("SO(2)", 3, slice(2))
     with pytest.raises(TypeError):
-        ProductGroup(SO(2), 3)
+        BlockProduct(SO(2), 3)
+    with pytest.raises(TypeError):
+        DirectProduct(SO(2), 3)
 
 
 def test_cyclic_rotation_group_and_constraint_count():

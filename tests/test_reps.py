@@ -2,13 +2,14 @@
 import pytest
 import torch
 
-from rpp.groups import O, S, SL, SO, O2eR3
+from rpp.groups import O, S, SL, SO, O2eR3, BlockProduct
 from rpp.reps import BlockV, PseudoScalar, Scalar, T, V, hom_blocks, uniform_rep
-from tests.zoo import GROUPS, SMALL_REPS, MIRROR, SWAP, MUJOCO, ant_group
+from tests.zoo import GROUPS, LARGE, SMALL_REPS, MIRROR, SWAP, MUJOCO, ant_group
 
 torch.set_num_threads(1)
 DT = torch.float64
-CASES = [(gn, G, rn, r) for gn, G in GROUPS for rn, r in SMALL_REPS.items()]
+CASES = [(gn, G, rn, r) for gn, G in GROUPS for rn, r in SMALL_REPS.items()
+         if gn not in LARGE or rn in ("V", "Vd", "PV")]
 IDS = [f"{gn}-{rn}" for gn, _, rn, _ in CASES]
 
 
@@ -116,7 +117,7 @@ def test_algebra_and_binding():
 
 
 def test_product_group_reps():
-    G = MIRROR * SWAP
+    G = BlockProduct(MIRROR, SWAP)
     PV = PseudoScalar(MIRROR) * V(SWAP)
     assert PV.G == G and PV.size() == 2
     lifted = PseudoScalar(MIRROR).lift(G, 0) * V(SWAP).lift(G, factor=1)
@@ -154,9 +155,7 @@ def test_mujoco_zoo_reps_sizes():
 
 
 @pytest.mark.parametrize("bad,exc", [
-    (lambda: V(O(3)) + V(SO(3)), ValueError),          # reps of different groups
-    (lambda: (V(O(3)) >> V(SO(3))), ValueError),
-    (lambda: hom_blocks(V(O(3)), V(SO(3))), ValueError),
+    (lambda: hom_blocks(V(O(3)), V(SO(3))), ValueError),  # reps of different groups: lift them first
     (lambda: V(3), TypeError),                          # binding to a non-group
     (lambda: V("O(3)"), TypeError),
     (lambda: -1 * V, ValueError),                       # negative multiplicity

@@ -12,7 +12,7 @@ from rpp.reps import (PseudoScalar, Scalar, T, V, hom_blocks, invariant_blocks, 
                       SolverError, set_cache_dir, clear_memory_cache)
 from rpp.reps import cache as rcache
 from rpp.testing import assert_equivariant
-from tests.zoo import GROUPS, SMALL_REPS, PAPER, MUJOCO
+from tests.zoo import GROUPS, LARGE, SMALL_REPS, PAPER, MUJOCO
 
 torch.set_num_threads(1)
 DT = torch.float64
@@ -25,14 +25,20 @@ def _tmp_cache(tmp_path_factory, monkeypatch):
 
 
 def brute_force_nullspace(rep):
-    """Dense nullspace of the stacked constraints of a (small) bound rep, by SVD."""
+    """Dense nullspace of the stacked constraints of a (small) bound rep: by SVD, or for n > 800 by the
+    eigenvectors of the Gram matrix sum C_i^T C_i (the tall SVD of a 48-dimensional group's Hom costs
+    minutes; the constraints' nonzero singular values are far from 0 for the groups that large)."""
     G, n = rep.G, rep.size()
     C = [rep.rho(h) - torch.eye(n, dtype=DT) for h in G.discrete_generators]
     C += [rep.drho(A) for A in G.lie_algebra]
     if not C:
         return torch.eye(n, dtype=DT)
+    if n > 800:
+        gram = sum(c.T.to_sparse() @ c for c in C)  # the constraints of permutation groups are sparse
+        w, U = torch.linalg.eigh(gram)
+        return U[:, w < 1e-9 * max(1.0, float(w[-1]))]
     C = torch.cat(C)
-    U, s, Vh = torch.linalg.svd(C, full_matrices=True)
+    U, s, Vh = torch.linalg.svd(C, full_matrices=C.shape[0] < n)  # (not the (rows, rows) U of a tall C)
     s = torch.cat([s, torch.zeros(n - len(s), dtype=DT)]) if len(s) < n else s
     return Vh[s < 1e-8 * max(1.0, float(s[0]))].T
 
@@ -53,7 +59,7 @@ HOM_CASES = [(gn, G, rn, r) for gn, G in GROUPS for rn, r in SMALL_REPS.items()
 @pytest.mark.parametrize("gn,G,rn,r", HOM_CASES, ids=[f"{c[0]}-{c[2]}" for c in HOM_CASES])
 def test_hom_basis_exact_and_complete(gn, G, rn, r):
     rep_in = r(G)
-    rep_out = (Scalar + PseudoScalar * V + V)(G)
+    rep_out = (Scalar + V)(G) if gn in LARGE else (Scalar + PseudoScalar * V + V)(G)
     H = rep_in >> rep_out
     Q = H.equivariant_basis()
     check_basis(H, Q)

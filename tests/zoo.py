@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import torch
 
-from rpp.groups import (C, D, O, S, SL, SO, SO13, Z, Group, O2eR3, Reflection, SO2eR3, Trivial, O13)
+from rpp.groups import (C, D, O, S, SL, SO, SO13, Z, BlockProduct, Cube, DkeR3, Group, O2eR3, O11, Parity, Reflection,
+                        RubiksCube, Scaling, SO11p, SO2eR3, Sp, TimeReversal, Trivial, O13, ZksZnxZn)
 from rpp.reps import PseudoScalar, Scalar, T, V
 from rpp.rl import symmetries
 
@@ -41,14 +42,23 @@ def ant_group() -> Group:
 
 MIRROR = Reflection(1, name="Mirror")          # Z2 acting on R^1 by -1: PseudoScalar flips sign
 SWAP = Z(2)                                     # Z2 acting on R^2 by swapping
-Z2xZ2 = MIRROR * SWAP                           # acts on R^3 = R^1 + R^2
+Z2xZ2 = BlockProduct(MIRROR, SWAP)              # acts on R^3 = R^1 + R^2
+Z2kZ2 = SWAP * SWAP                             # emlp's product: acts on R^4 = R^2 (x) R^2
 
 GROUPS: list[tuple[str, Group]] = [
     ("O3", O(3)), ("SO3", SO(3)), ("SO2eR3", SO2eR3()), ("O2eR3", O2eR3()), ("SL3", SL(3)),
     ("Z4", Z(4)), ("S5", S(5)), ("D4", D(4)), ("SO2", SO(2)), ("O2", O(2)), ("SO13", SO13()),
     ("Lorentz", O13()), ("Z2xZ2", Z2xZ2), ("custom", custom_group()), ("custom_lie", custom_lie_group()),
     ("Trivial3", Trivial(3)), ("Ant_Z4", ant_group()), ("C6", C(6)),
+    # emlp's other groups
+    ("Z2kZ2", Z2kZ2), ("SO2xZ3", SO(2) * Z(3)), ("Sp2", Sp(2)), ("SO11p", SO11p()), ("O11", O11()),
+    ("Scaling3", Scaling(3)), ("Cube", Cube()), ("RubiksCube", RubiksCube()), ("Z4sZ3xZ3", ZksZnxZn(4, 3)),
+    ("D3eR3", DkeR3(3)), ("Parity", Parity()), ("TimeReversal", TimeReversal()),
 ]
+
+# Groups on which the property tests skip the rank-2 reps (their 2304-dimensional matrices make the
+# homomorphism checks slow without covering anything the smaller groups do not).
+LARGE = {"RubiksCube", "Z4sZ3xZ3"}
 
 # Small reps to run every property over (bound per group in the tests).
 SMALL_REPS = {

@@ -409,11 +409,14 @@ class BiLinear(nn.Module):
         prods = trilinear.apply(self._p_form, xt, z)
         return trilinear.apply(self._y_form, self.weight_out, prods)
 
-    def _forward_autograd(self, xt: torch.Tensor) -> torch.Tensor:
-        """The forward as plain differentiable torch ops (GPU, torch.compile, no C compiler)."""
+    def _forward_autograd(self, xt: torch.Tensor, xt_in: torch.Tensor | None = None) -> torch.Tensor:
+        """The forward as plain differentiable torch ops (GPU, torch.compile, no C compiler); with
+        ``xt_in``, ``W(xt) @ xt_in`` (the matrices read from ``xt``, the vectors from ``xt_in``)."""
         b = xt.shape[1]
         ops = self._operands(xt)
         nq = len(self._in_types)
+        if xt_in is not None:
+            ops = self._operands(xt_in)[:nq] + ops[nq:]
         z: list[torch.Tensor] = [xt] * len(self.paths)
         for q, (w, (m_i, d_i)) in enumerate(zip(self.in_weights, self._in_dims)):
             zq = w @ ops[q].reshape(m_i, d_i * b)  # every path reading x_i at once: (sum n r, d_i b)
@@ -434,6 +437,26 @@ class BiLinear(nn.Module):
         parts = [xt.new_zeros(n_, b) if k < 0 else
                  (outs[k] if n_ == outs[k].shape[0] else outs[k][off:off + n_]) for n_, k, off in self._out_pieces]
         return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+
+    def weight_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        """The matrices ``W(x)`` (*, out_features, in_features) with ``self(x) == W(x) @ x``: the layer as
+        emlp's ``bilinear_weights`` exposes it (a view for inspection; the forward never builds it).
+
+        Examples::
+
+            >>> W = bl.weight_matrix(x)                                           # doctest: +SKIP
+            >>> torch.allclose(bl(x), (W @ x[..., None])[..., 0])
+            True
+        """
+        lead = x.shape[:-1]
+        xb = x.reshape(-1, self.in_features)
+        b, n = xb.shape[0], self.in_features
+        if not self.paths:
+            return xb.new_zeros(*lead, self.out_features, n)
+        xt = xb.repeat_interleave(n, 0).t().contiguous()             # (in, b n): sample s in columns s n..
+        eye = torch.eye(n, dtype=xb.dtype, device=xb.device).repeat(b, 1).t().contiguous()  # unit vectors
+        w = self._forward_autograd(xt, eye)                           # (out, b n)
+        return w.reshape(self.out_features, b, n).permute(1, 0, 2).reshape(*lead, self.out_features, n)
 
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""

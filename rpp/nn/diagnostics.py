@@ -7,6 +7,7 @@ from typing import Any, Callable, Mapping
 import torch
 from torch import nn
 
+from ..reps.equivariance import equivariance_error
 from .basis import HomBasis, bind_rep
 from .gated import RPPGatedNonlinearity
 from .linear import EquivariantLinear, RPPLinear
@@ -16,42 +17,6 @@ __all__ = ["equivariance_error", "off_equivariant_fraction", "layer_report", "fr
 
 def _rms(t: torch.Tensor) -> torch.Tensor:
     return t.pow(2).mean().sqrt()
-
-
-@torch.no_grad()
-def equivariance_error(model: Callable[[torch.Tensor], torch.Tensor], rep_in: Any, rep_out: Any, group: Any,
-                       x: torch.Tensor, n_samples: int = 8, generator: int | torch.Generator | None = 0) -> float:
-    r"""Relative equivariance error of ``model`` on inputs ``x``, averaged over sampled ``g``.
-
-    For each of ``n_samples`` group elements (``group.samples``; fixed seed by default)
-    ``err(g) = rms(f(rho_in(g) x) - rho_out(g) f(x)) / (rms(f(rho_in(g) x)) + rms(rho_out(g) f(x)))``
-    -- the original code's ``rel_err`` -- and the mean over ``g`` is returned. 0 for an equivariant
-    model (up to round-off), at most 1.
-
-    Args:
-        model: any callable ``(batch, rep_in.size()) -> (batch, rep_out.size())`` (a scalar output
-            of shape ``(batch,)`` is accepted).
-        rep_in, rep_out: representations (unbound ones are bound to ``group``).
-        group: the group to sample from.
-        x: inputs ``(batch, rep_in.size())``.
-        n_samples: number of group elements.
-        generator: seed or ``torch.Generator`` for the samples.
-
-    Examples::
-
-        >>> err = equivariance_error(model, rep_in, rep_out, O(3), x)   # doctest: +SKIP
-    """
-    rep_in, rep_out = bind_rep(rep_in, group), bind_rep(rep_out, group)
-    gs = group.samples(n_samples, generator=generator)
-    rin = rep_in.rho(gs).to(device=x.device, dtype=x.dtype)
-    rout = rep_out.rho(gs).to(device=x.device, dtype=x.dtype)
-    y = model(x).reshape(x.shape[0], -1)
-    errs = []
-    for ri, ro in zip(rin, rout):
-        y1 = model(x @ ri.T).reshape(x.shape[0], -1)
-        y2 = y @ ro.T
-        errs.append(float(_rms(y1 - y2) / (_rms(y1) + _rms(y2)).clamp_min(torch.finfo(x.dtype).tiny)))
-    return sum(errs) / len(errs)
 
 
 def off_equivariant_fraction(weight: torch.Tensor, rep_in: Any = None, rep_out: Any = None,

@@ -13,9 +13,12 @@ Building reps (emlp-style)::
 ``A + B`` direct sum (concatenated), ``3 * V`` multiplicity, ``A * B`` tensor product (row-major
 Kronecker layout), ``V ** 2``, ``T(p, q)`` = V^p (x) V*^q, ``A >> B`` = ``B << A`` = Hom(A, B) =
 B (x) A*, vectorised as ``W.reshape(-1)`` with W of shape (B.size(), A.size()). ``rep(G)`` binds.
-Tensor products of reps bound to *different* groups give a rep of the product group
-(``V(G1) * V(G2)`` is a rep of ``G1 * G2``); ``rep.lift(G1 * G2, factor=i)`` views a rep of factor
-``i`` as a rep of the product; ``BlockV(G, i)`` is the vector rep on the group's i-th invariant
+Sums and tensor products of reps bound to *different* groups give reps of their block product
+(``V(G1) * V(G2)`` and ``V(G1) + V(G2)`` are reps of ``BlockProduct(G1, G2)``, factors in a canonical
+order, each acting on its own coordinate block; ``rep.rho({G1: g1, G2: g2})`` takes the factors'
+elements as emlp does); ``rep.lift(BlockProduct(G1, G2), factor=i)`` views a rep of factor ``i`` as a
+rep of the product (``G1 * G2`` is emlp's product acting on R^(d1 d2): ``V(G1 * G2)`` is one
+d1 d2-dimensional rep, see :class:`rpp.groups.DirectProduct`); ``BlockV(G, i)`` is the vector rep on the group's i-th invariant
 coordinate block (custom groups declare blocks with ``Group.from_generators(..., blocks=[4, 2])``).
 
 Interface for rpp.nn
@@ -50,16 +53,20 @@ Solver and cache: see :mod:`rpp.reps.solver` (orbit / dense / iterative methods,
 """
 from .representation import (Prim, Atom, Rep, HomRep, DeferredRep, V, Scalar, PseudoScalar, T, BlockV,
                              uniform_rep, bind)
-from .solver import SolverError, invariant_basis, solve_atom, constraint_residual, canonicalize_basis
+from .solver import (SolverError, invariant_basis, solve_atom, constraint_residual, canonicalize_basis,
+                     sparsify_basis)
+from .equivariance import equivariance_error
 from .blocks import (HomBlock, InvariantBlock, hom_blocks, invariant_blocks, group_components,
                      assemble_hom_basis, assemble_invariant_basis)
 from .projector import EquivariantProjector
 from .cache import get_cache_dir, set_cache_dir, set_disk_cache, clear_memory_cache
 
+Vector = V  # emlp's name for the base vector rep
+
 __all__ = [
-    "Prim", "Atom", "Rep", "HomRep", "DeferredRep", "V", "Scalar", "PseudoScalar", "T", "BlockV",
+    "Prim", "Atom", "Rep", "HomRep", "DeferredRep", "V", "Vector", "Scalar", "PseudoScalar", "T", "BlockV",
     "uniform_rep", "bind", "SolverError", "invariant_basis", "solve_atom", "constraint_residual",
-    "canonicalize_basis", "HomBlock", "InvariantBlock", "hom_blocks", "invariant_blocks",
+    "canonicalize_basis", "sparsify_basis", "equivariance_error", "HomBlock", "InvariantBlock", "hom_blocks", "invariant_blocks",
     "group_components", "assemble_hom_basis", "assemble_invariant_basis", "EquivariantProjector",
     "get_cache_dir", "set_cache_dir", "set_disk_cache", "clear_memory_cache",
 ]

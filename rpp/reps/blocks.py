@@ -73,7 +73,8 @@ def hom_blocks(rep_in: Rep, rep_out: Rep) -> list[HomBlock]:
     _check(rep_in, "rep_in")
     _check(rep_out, "rep_out")
     if rep_in.G != rep_out.G:
-        raise ValueError(f"rep_in is a rep of {rep_in.G!r} but rep_out of {rep_out.G!r}")
+        raise ValueError(f"rep_in is a rep of {rep_in.G!r} but rep_out of {rep_out.G!r}; view both as reps of "
+                         f"one group first, e.g. rep.lift(BlockProduct(G1, G2), factor=i)")
     gin, gout = group_components(rep_in), group_components(rep_out)
     blocks = []
     for ao, io in gout:

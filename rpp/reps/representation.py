@@ -16,7 +16,7 @@ from typing import Iterable, Sequence
 import numpy as np
 import torch
 
-from ..groups import Group, ProductGroup
+from ..groups import BlockProduct, Group
 
 __all__ = ["Prim", "Atom", "Rep", "HomRep", "V", "Scalar", "PseudoScalar", "T", "BlockV", "uniform_rep",
            "bind"]
@@ -150,6 +150,11 @@ class Rep:
     # ---- matrices ----
     def _dense(self, x: torch.Tensor, fn: str) -> torch.Tensor:
         self._require_bound()
+        if isinstance(x, dict):
+            if not isinstance(self._G, BlockProduct):
+                x = x[self._G] if self._G in x else x
+            else:
+                x = self._G.element(x)
         x = torch.as_tensor(x, dtype=_DT)
         if x.shape[-2:] != (self._G.d, self._G.d):
             raise ValueError(f"expected group matrices of shape (..., {self._G.d}, {self._G.d}), got {tuple(x.shape)}")
@@ -160,7 +165,8 @@ class Rep:
         return out
 
     def rho(self, g: torch.Tensor) -> torch.Tensor:
-        """Dense representation matrix (size, size) of g (d, d); batched for g (n, d, d)."""
+        """Dense representation matrix (size, size) of g (d, d); batched for g (n, d, d). For a rep of a
+        block product, g may also be a dict {factor group: element(s)} (emlp's form)."""
         return self._dense(g, "rho")
 
     def drho(self, A: torch.Tensor) -> torch.Tensor:
@@ -208,11 +214,11 @@ class Rep:
         return self.dual()
 
     def lift(self, G: Group, factor: int = 0) -> "Rep":
-        """This rep of ``G.factors[factor]`` (or unbound) viewed as a rep of the product group G."""
+        """This rep of ``G.factors[factor]`` (or unbound) viewed as a rep of the block product G."""
         if not isinstance(G, Group):
             raise TypeError(f"lift needs a Group, got {type(G).__name__}")
-        if not isinstance(G, ProductGroup):
-            raise ValueError(f"lift needs a product group G1*G2*..., got {G!r}")
+        if not isinstance(G, BlockProduct):
+            raise ValueError(f"lift needs a block product BlockProduct(G1, G2, ...), got {G!r}")
         lo, hi = G.factor_range(factor)
         F = G.factors[factor]
         r = self if self._G is not None else self(F)
@@ -223,6 +229,14 @@ class Rep:
     def _shift(self, G: Group, offset: int) -> "Rep":
         comps, perm = self._layout()
         return Rep([(a._shift(G, offset), s) for a, s in comps], perm, G)
+
+    def _embed(self, G: "BlockProduct") -> "Rep":
+        """This bound rep as a rep of the block product G, whose factors include all of its group's."""
+        if self._G == G:
+            return self
+        comps, perm = self._layout()
+        shift = _factor_shifts(self._G, G)
+        return Rep([(a._remap(G, shift), s) for a, s in comps], perm, G)
 
     def __add__(self, other) -> "Rep":
         if isinstance(other, (int, np.integer)) and not isinstance(other, bool) and other == 0:
@@ -384,11 +398,26 @@ def _unify(a: Rep, b: Rep, op: str) -> tuple[Rep, Rep]:
         return a, b(ga)
     if ga == gb:
         return a, b
-    if op == "*":
-        G = ga * gb
-        return a._shift(G, 0), b._shift(G, ga.d)
-    raise ValueError(f"cannot combine representations of different groups {ga!r} and {gb!r} with '{op}' "
-                     "(tensor them with '*' to get a rep of the product group, or use rep.lift(G, factor))")
+    # reps of different groups: reps of the block product of their factors (each factor once), as emlp's
+    # sums and products of reps of different groups are reps of G1 x G2. A new product lists its factors
+    # in a canonical order (by name), so that reps combined in any order are reps of one group.
+    factors = list(ga.factors)
+    factors += [f for f in gb.factors if f not in factors]
+    for g in (ga, gb):
+        if isinstance(g, BlockProduct) and len(g.factors) == len(factors):
+            return a._embed(g), b._embed(g)
+    G = BlockProduct(*sorted(factors, key=lambda f: (f.name, repr(f.params))))
+    return a._embed(G), b._embed(G)
+
+
+def _factor_shifts(src: Group, G: "BlockProduct") -> list[tuple[int, int, int]]:
+    """``[(lo, hi, shift)]``: the coordinates [lo, hi) of each factor of ``src`` move by ``shift`` in G."""
+    offs = src.offsets if isinstance(src, BlockProduct) else (0, src.d)
+    out = []
+    for i, f in enumerate(src.factors):
+        j = G.factors.index(f)
+        out.append((offs[i], offs[i + 1], G.offsets[j] - offs[i]))
+    return out
 
 
 class Atom(Rep):
@@ -443,6 +472,14 @@ class Atom(Rep):
 
     def _shift(self, G: Group, offset: int) -> "Atom":
         return Atom(G, (Prim(p.kind, p.lo + offset, p.hi + offset) for p in self.prims))
+
+    def _remap(self, G: Group, shifts: list[tuple[int, int, int]]) -> "Atom":
+        def move(p: Prim) -> Prim:
+            for lo, hi, sh in shifts:
+                if lo <= p.lo and p.hi <= hi:
+                    return Prim(p.kind, p.lo + sh, p.hi + sh)
+            raise ValueError(f"primitive {p!r} spans several factors")  # cannot happen for block products
+        return Atom(G, (move(p) for p in self.prims))
 
     def _tensor(self, other: "Atom") -> "Atom":
         return Atom(self._G, self.prims + other.prims)

@@ -20,7 +20,7 @@ import torch
 
 from .representation import Atom
 
-__all__ = ["SolverError", "invariant_basis", "solve_atom", "constraint_residual", "canonicalize_basis",
+__all__ = ["SolverError", "invariant_basis", "solve_atom", "constraint_residual", "canonicalize_basis", "sparsify_basis",
            "DENSE_MAX"]
 
 _DT = torch.float64
@@ -95,14 +95,10 @@ def constraint_residual(atom: Atom, Q: torch.Tensor) -> float:
 
 
 # ---- canonical form --------------------------------------------------------------------------
-def canonicalize_basis(Q: torch.Tensor, tol: float = 1e-7) -> torch.Tensor:
-    """Canonical orthonormal basis of span(Q): reduced row echelon form of Q^T (pivot columns in
-    index order), then Gram-Schmidt in that order with each pivot entry positive."""
+def _column_echelon(Q: torch.Tensor, tol: float) -> torch.Tensor:
+    """The reduced row echelon form (k, D) of Q^T (pivot columns in index order), for Q (D, k) of rank k."""
     D, k = Q.shape
-    if k == 0:
-        return Q
     R = Q.T.clone()  # (k, D)
-    piv_cols = []
     r = 0
     # Find pivot columns in order; vectorised candidate search to skip empty columns quickly.
     col = 0
@@ -120,16 +116,50 @@ def canonicalize_basis(Q: torch.Tensor, tol: float = 1e-7) -> torch.Tensor:
         R[r] = R[r] / R[r, col]
         others = torch.arange(k) != r
         R[others] -= R[others, col:col + 1] * R[r:r + 1]
-        piv_cols.append(col)
         r += 1
         col += 1
     if r < k:
         raise SolverError(f"basis of rank {r} < {k} columns during canonicalisation")
+    return R
+
+
+def canonicalize_basis(Q: torch.Tensor, tol: float = 1e-7) -> torch.Tensor:
+    """Canonical orthonormal basis of span(Q): reduced row echelon form of Q^T (pivot columns in
+    index order), then Gram-Schmidt in that order with each pivot entry positive."""
+    if Q.shape[1] == 0:
+        return Q
+    R = _column_echelon(Q, tol)
     Qc, Rr = torch.linalg.qr(R.T)
     s = torch.sign(torch.diagonal(Rr))
     s[s == 0] = 1
     Qc = Qc * s
     return Qc.contiguous()
+
+
+def sparsify_basis(Q: torch.Tensor, tol: float = 1e-7) -> torch.Tensor:
+    """A sparse basis (D, k) of span(Q), for looking at: the reduced column echelon form of Q (each column
+    is 1 at its own pivot coordinate and 0 at the others'), entries below ``tol`` set to 0.
+
+    emlp's ``sparsify_basis`` searches for an orthogonal rotation by gradient descent and rounds the
+    result to 0 and +-1, which "can fail (even silently)"; this is exact and deterministic. For groups of
+    (signed) permutations the columns are the orbits' indicators (entries 0 and +-1); the columns are not
+    orthonormal (use :func:`canonicalize_basis` for an orthonormal one).
+
+    Examples:
+        >>> from rpp.groups import S
+        >>> from rpp.reps import T
+        >>> sparsify_basis(T(2)(S(3)).equivariant_basis()).T
+        tensor([[1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                [0., 1., 1., 1., 0., 1., 1., 1., 0.]], dtype=torch.float64)
+    """
+    Q = torch.as_tensor(Q)
+    if Q.ndim != 2:
+        raise ValueError(f"sparsify_basis needs a basis of shape (D, k), got {tuple(Q.shape)}")
+    if Q.shape[1] == 0:
+        return Q.clone()
+    S = _column_echelon(Q.to(torch.float64), tol).T.contiguous()
+    S[S.abs() < tol] = 0.0
+    return S.to(Q.dtype)
 
 
 # ---- methods ---------------------------------------------------------------------------------
