@@ -1,25 +1,22 @@
-"""The results database: URL resolution, engine set-up and the three tables.
+"""The results database: URL resolution, engine set-up, the tables and the schema version.
 
-SQLite (the default, ``sqlite:///results.db``) runs in WAL mode with a busy
-timeout, and every write transaction starts with ``BEGIN IMMEDIATE`` so that
-concurrent writers queue on the lock instead of failing with "database is
-locked" half-way through. PostgreSQL is used as is; lease times come from the
-server clock on both.
+SQLite (the default, ``sqlite:///results.db``) or PostgreSQL; what differs between them (engine hooks,
+locks, the clock, upserts, integrity checks) lives in :mod:`jobs.dialect`. Lease times come from the
+database's clock on both.
 """
 from __future__ import annotations
 
 import os
-import random
 import sqlite3
-import time
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
 import sqlalchemy as sa
-from sqlalchemy import event
 from sqlalchemy.engine import Connection, Engine
+
+from . import dialect
 
 DEFAULT_URL = "sqlite:///results.db"
 STATUSES = ("queued", "running", "done", "failed", "cancelled")
@@ -151,19 +148,10 @@ class DamagedDatabase(DatabaseError):
     count or result read from it can be trusted, and writing on would bury the damage."""
 
 
-# SQLite's SQLITE_CORRUPT and SQLITE_NOTADB; PostgreSQL's class XX "internal error" data_corrupted /
-# index_corrupted
-_SQLITE_DAMAGED = {11, 26}
-_PG_DAMAGED = {"XX001", "XX002"}
-
-
 def is_damaged(e: BaseException) -> bool:
     """Whether ``e`` (a DB-API or SQLAlchemy error) says the database files are damaged."""
     orig = getattr(e, "orig", None) or e
-    code = getattr(orig, "sqlite_errorcode", None)
-    if code is not None:
-        return (code & 0xFF) in _SQLITE_DAMAGED
-    return getattr(orig, "sqlstate", None) in _PG_DAMAGED or getattr(orig, "pgcode", None) in _PG_DAMAGED
+    return any(d.is_damaged(orig) for d in dialect.DIALECTS.values())
 
 
 def damaged_message(where: str, e: BaseException | str) -> str:
@@ -176,19 +164,16 @@ def damaged_message(where: str, e: BaseException | str) -> str:
 def check_integrity(eng: Engine) -> None:
     """:class:`DamagedDatabase` unless SQLite's ``PRAGMA quick_check`` passes (a scan of every page,
     about 10 ms per MB; nothing to do on PostgreSQL, which checks its pages as it reads them)."""
-    if not is_sqlite(eng):
-        return
     where = _where(eng)
     try:
         with eng.connect() as conn:
-            rows = [r[0] for r in conn.exec_driver_sql("PRAGMA quick_check(1)")]
+            problems = dialect.of(eng).integrity_problems(conn)
     except sa.exc.DBAPIError as e:
         if is_damaged(e):
             raise DamagedDatabase(damaged_message(where, e)) from None
         raise
-    if rows != ["ok"]:
-        first = (rows[0] if rows else "no answer").replace("*** in database main ***", "").strip()
-        raise DamagedDatabase(damaged_message(where, first.splitlines()[0] if first else "quick_check failed"))
+    if problems:
+        raise DamagedDatabase(damaged_message(where, problems[0]))
 
 
 def _parse(url: str) -> sa.engine.URL:
@@ -226,10 +211,6 @@ def resolve_url(url: str | None = None) -> str:
     return url
 
 
-def is_sqlite(engine_or_conn) -> bool:
-    return engine_or_conn.dialect.name == "sqlite"
-
-
 _ENGINES: dict[str, Engine] = {}
 
 
@@ -265,8 +246,8 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
             if flags == "immutable=1" and Path(f"{db}-wal").exists() and Path(f"{db}-wal").stat().st_size:
                 break  # the log holds part of the database: the file alone would be out of date
             eng = sa.create_engine(f"sqlite:///file:{Path(db).resolve()}?{flags}&uri=true",
-                                   connect_args={"timeout": 60})
-            _sqlite_setup(eng, read_only=True)
+                                   **dialect.SQLite().engine_options())
+            dialect.of(eng).configure(eng, read_only=True)
             try:
                 with read(eng) as conn:
                     conn.execute(sa.text("SELECT count(*) FROM jobs"))
@@ -318,15 +299,16 @@ def _engine(url: str, key: str, create: bool, stamp: bool = True) -> Engine:
         db = sa_url.database
         if db and db != ":memory:" and not Path(db).parent.exists():
             raise DatabaseError(f"cannot open database {url!r}: directory {str(Path(db).parent)!r} does not exist")
-        eng = _create_engine(url, connect_args={"timeout": 60})
-        _sqlite_setup(eng)
-    else:
-        eng = _create_engine(sa_url, pool_pre_ping=True, pool_size=2, max_overflow=2)
+    backend = dialect.DIALECTS.get(sa_url.get_backend_name())
+    if backend is None:
+        raise BadDatabaseURL(f"cannot use database URL {_redact(url)!r}: backend {sa_url.get_backend_name()!r} "
+                             f"is not supported (supported: {', '.join(dialect.DIALECTS)})")
+    eng = _create_engine(sa_url, **backend.engine_options())
+    dialect.of(eng).configure(eng)
     try:
         if create:
             with transaction(eng) as conn:
-                if not is_sqlite(conn):  # concurrent workers must not race on CREATE TABLE
-                    conn.execute(sa.text("SELECT pg_advisory_xact_lock(7170)"))
+                dialect.of(conn).serialise(conn, "schema")  # concurrent workers must not race on CREATE TABLE
                 version = _check_version(conn, _where(eng))
                 metadata.create_all(conn)
                 _add_missing_columns(conn)
@@ -372,9 +354,7 @@ def database_id(eng: Engine) -> str:
 
 def _where(eng: Engine) -> str:
     """The SQLite file's path, or the server URL without its password."""
-    if is_sqlite(eng):
-        return str(Path(eng.url.database).resolve()) if eng.url.database else ":memory:"
-    return eng.url.render_as_string(hide_password=True)
+    return dialect.of(eng).where(eng)
 
 
 def _safe(url: str) -> str:
@@ -385,56 +365,6 @@ def _first_line(e: BaseException) -> str:
     orig = getattr(e, "orig", None) or e
     text = str(orig).strip().splitlines()
     return text[0] if text else type(orig).__name__
-
-
-def _sqlite_setup(eng: Engine, read_only: bool = False) -> None:
-    @event.listens_for(eng, "connect")
-    def _on_connect(dbapi_conn, _record):
-        dbapi_conn.isolation_level = None  # we issue BEGIN ourselves
-        cur = dbapi_conn.cursor()
-        cur.execute("PRAGMA busy_timeout = 60000")
-        if not read_only:  # setting the journal mode writes
-            cur.execute("PRAGMA journal_mode = WAL")
-            cur.execute("PRAGMA synchronous = NORMAL")
-        cur.execute("PRAGMA foreign_keys = ON")
-        cur.close()
-
-    @event.listens_for(eng, "begin")
-    def _on_begin(conn):
-        # Writers take the lock up front: a deferred BEGIN that later upgrades to a
-        # write fails with "database is locked" instead of waiting for busy_timeout.
-        if conn.get_execution_options().get("readonly", False):
-            conn.exec_driver_sql("BEGIN")
-            return
-        _begin_immediate(conn.connection.dbapi_connection)
-
-
-def _begin_immediate(dbapi_conn, deadline_s: float = 120.0) -> None:
-    """BEGIN IMMEDIATE, retried with short random sleeps while another process holds the write lock.
-
-    SQLite's own busy handler sleeps 1, 2, 5, 10, 15... ms between tries; with
-    many processes and millisecond transactions those sleeps, not the work,
-    would set the throughput.
-    """
-    cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA busy_timeout = 1")
-    try:
-        start = time.monotonic()
-        pause = 0.0001
-        while True:
-            try:
-                cur.execute("BEGIN IMMEDIATE")
-                return
-            except sqlite3.OperationalError as e:
-                if "locked" not in str(e) and "busy" not in str(e):
-                    raise
-                if time.monotonic() - start > deadline_s:
-                    raise
-            time.sleep(random.uniform(0, pause))
-            pause = min(pause * 2, 0.005)
-    finally:
-        cur.execute("PRAGMA busy_timeout = 60000")
-        cur.close()
 
 
 @contextmanager
@@ -454,13 +384,9 @@ def read(eng: Engine) -> Iterator[Connection]:
 
 def now_sql(dialect_name: str) -> sa.ColumnElement:
     """SQL expression for the database clock in epoch seconds."""
-    if dialect_name == "sqlite":
-        return sa.literal_column("((julianday('now') - 2440587.5) * 86400.0)")
-    return sa.literal_column("extract(epoch from clock_timestamp())::float8")
+    return dialect.of(dialect_name).now_sql()
 
 
 def now(conn: Connection) -> float:
     """The database server's clock, in epoch seconds (leases never compare two machines' clocks)."""
-    if is_sqlite(conn):
-        return conn.execute(sa.text("SELECT (julianday('now') - 2440587.5) * 86400.0")).scalar_one()
-    return float(conn.execute(sa.text("SELECT extract(epoch from clock_timestamp())")).scalar_one())
+    return dialect.of(conn).now(conn)

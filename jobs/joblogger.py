@@ -12,6 +12,7 @@ from sqlalchemy.engine import Engine
 from rpp.experiments import Logger
 
 from . import queue
+from . import dialect
 from .db import transaction
 
 
@@ -105,5 +106,5 @@ def storage_error(e: BaseException, eng) -> str:
         return str(e)
     orig = getattr(e, "orig", None) or e
     text = (str(orig).strip().splitlines() or [type(orig).__name__])[0]
-    where = eng.url.database if eng.dialect.name == "sqlite" else eng.url.render_as_string(hide_password=True)
+    where = dialect.of(eng).where(eng)
     return f"{text}: {where}"

@@ -15,7 +15,8 @@ from typing import Any, Iterable
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
-from .db import artefacts, is_sqlite, job_deps, job_logs, jobs, metrics, now, now_sql, read, transaction, workers
+from . import dialect
+from .db import artefacts, job_deps, job_logs, jobs, metrics, now, now_sql, read, transaction, workers
 from .grid import JobSpec
 
 
@@ -50,8 +51,7 @@ def submit(eng: Engine, specs: list[JobSpec], rerun_failed: bool = False) -> Sub
     report = SubmitReport(grid=specs[0].grid if specs else "")
     by_hash = {s.config_hash: s for s in specs}
     with transaction(eng) as conn:
-        if not is_sqlite(conn):  # as BEGIN IMMEDIATE does on SQLite: concurrent submits of a grid must not race
-            conn.execute(sa.text("SELECT pg_advisory_xact_lock(7171)"))
+        dialect.of(conn).serialise(conn, "submit")  # concurrent submits of a grid must not race
         t = now(conn)
         existing = {h: (jid, st) for h, jid, st in _by_hash(conn, list(by_hash))}
         report.existing = Counter(st for _, st in existing.values())
@@ -133,9 +133,10 @@ def _unmet_needs() -> sa.ColumnElement:
 
 
 @functools.cache
-def _statements(dialect: str) -> dict[str, sa.Executable]:
+def _statements(dialect_name: str) -> dict[str, sa.Executable]:
     """The hot-path statements, built once per dialect (building them costs more than running them)."""
-    t = now_sql(dialect)
+    d = dialect.of(dialect_name)
+    t = d.now_sql()
     lease = sa.bindparam("lease", type_=sa.Float)
     order = (jobs.c.priority.desc(), jobs.c.id)
     # Two candidates, tried in this order: a job whose worker vanished (lease expired, attempts
@@ -143,7 +144,7 @@ def _statements(dialect: str) -> dict[str, sa.Executable]:
     expired = (sa.select(jobs.c.id).where(jobs.c.status == "running", jobs.c.lease_until < t,
                                           jobs.c.attempt < jobs.c.max_attempts).order_by(*order).limit(1))
     queued = sa.select(jobs.c.id).where(jobs.c.status == "queued", ~_unmet_needs()).order_by(*order).limit(1)
-    if dialect != "sqlite":
+    if d.row_locks:
         expired = expired.with_for_update(skip_locked=True, of=jobs)
         queued = queued.with_for_update(skip_locked=True, of=jobs)
 
@@ -156,7 +157,7 @@ def _statements(dialect: str) -> dict[str, sa.Executable]:
 
     fence = _fenced_params()
     holds = sa.select(jobs.c.id).where(fence)
-    if dialect != "sqlite":
+    if d.row_locks:
         holds = holds.with_for_update()
     return {
         "take_expired": take(expired),
@@ -246,13 +247,7 @@ def heartbeat(eng: Engine, fence, lease_s: float, step: int | None = None, total
 
 def write_metrics(conn: Connection, job_id: int, rows: list[tuple[str, int, float, float]]) -> None:
     """Upsert (key, step, value, wall) rows of one job: one row per (job, key, step), the latest wins."""
-    if is_sqlite(conn):
-        sql = ("INSERT INTO metrics (job_id, key, step, value, wall) VALUES (?, ?, ?, ?, ?) "
-               "ON CONFLICT (job_id, key, step) DO UPDATE SET value = excluded.value, wall = excluded.wall")
-    else:
-        sql = ("INSERT INTO metrics (job_id, key, step, value, wall) VALUES (%s, %s, %s, %s, %s) "
-               "ON CONFLICT (job_id, key, step) DO UPDATE SET value = excluded.value, wall = excluded.wall")
-    conn.exec_driver_sql(sql, [(job_id, k, s, v, w) for k, s, v, w in rows])
+    conn.exec_driver_sql(dialect.of(conn).upsert_metrics_sql(), [(job_id, k, s, v, w) for k, s, v, w in rows])
 
 
 def write_log(conn: Connection, job_id: int, attempt: int, text: str) -> None:

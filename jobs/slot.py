@@ -22,6 +22,7 @@ import sqlalchemy as sa
 from rpp.experiments import Interrupted, get
 
 from . import provenance, queue
+from . import dialect
 from .db import DamagedDatabase, DatabaseError, damaged_message, database_id, engine, is_damaged, transaction
 from .joblogger import JobLogger, StorageUnavailable, storage_error
 
@@ -68,12 +69,7 @@ def _append(path: Path, text: str) -> None:
 
 
 def _sqlite_file(eng) -> Path | None:
-    if eng.dialect.name != "sqlite":
-        return None
-    db = eng.url.database
-    if not db or db == ":memory:" or db.startswith("file:"):
-        return None
-    return Path(db).resolve()
+    return dialect.of(eng).file(eng)
 
 
 def _identity(path: Path | None):

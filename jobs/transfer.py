@@ -25,7 +25,8 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
 from . import queue
-from .db import artefacts, database_id, is_sqlite, job_deps, job_logs, jobs, metrics, read, transaction
+from . import dialect
+from .db import artefacts, database_id, job_deps, job_logs, jobs, metrics, read, transaction
 
 FORMAT = "rpp-jobs-export"
 VERSION = 1
@@ -228,8 +229,7 @@ def import_records(eng: Engine, recs: list[dict], keep: str | None = None, sourc
             raise TransferError(f"{source}: {_describe(rec)} appears twice")
         seen.add(rec["config_hash"])
     with transaction(eng) as conn:
-        if not is_sqlite(conn):
-            conn.execute(sa.text("SELECT pg_advisory_xact_lock(7171)"))  # the lock jobs.submit takes
+        dialect.of(conn).serialise(conn, "submit")  # as jobs.submit: imports and submits must not race
         local = {h: (jid, st, summ) for h, jid, st, summ in _local(conn, list(seen))}
         plan: list[tuple[str, dict, int | None]] = []  # ("add" | "replace", record, local id)
         for rec in recs:
@@ -282,12 +282,7 @@ def import_records(eng: Engine, recs: list[dict], keep: str | None = None, sourc
                 conn.execute(artefacts.insert(), [{"job_id": jid, "name": n, "path": p} for n, p in rec["artefacts"]])
             rec["_local_id"] = jid
         _link_needs(conn, [r for _, r, _ in plan])
-    if is_sqlite(eng):  # leave the file whole (no pending write-ahead log): it may be committed or copied
-        raw = eng.raw_connection()
-        try:
-            raw.driver_connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-        finally:
-            raw.close()
+    dialect.of(eng).settle(eng)  # leave an SQLite file whole (no pending log): it may be committed or copied
     return report
 
 
