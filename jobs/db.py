@@ -63,8 +63,10 @@ metrics = sa.Table(
     sa.Column("wall", sa.Float),
 )
 
-workers = sa.Table(
-    "workers",
+# one row per worker slot (a process of jobs.worker that claims and runs jobs; ``id`` = host:pid, the
+# value a running job's ``worker`` column holds); called "workers" before schema version 3
+slots = sa.Table(
+    "slots",
     metadata,
     sa.Column("id", sa.String(200), primary_key=True),
     sa.Column("host", sa.String(200)),
@@ -126,10 +128,11 @@ class NewerDatabase(DatabaseError):
     """The database was written by a newer rpp (its schema version is above this one's)."""
 
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """The schema this code writes, stored in ``meta`` as ``schema_version``. 1: before it was stored (the
-columns added since are added by :func:`_add_missing_columns`). A writer upgrades an older database
-on open; every command refuses a newer one with one line, before writing anything."""
+columns added since are added by :func:`_add_missing_columns`); 3: the slots' table is ``slots`` (it was
+``workers``). A writer upgrades an older database on open (:func:`_migrate`); every command refuses a
+newer one with one line, before writing anything."""
 
 
 def _check_version(conn: Connection, where: str) -> int | None:
@@ -310,6 +313,8 @@ def _engine(url: str, key: str, create: bool, stamp: bool = True) -> Engine:
             with transaction(eng) as conn:
                 dialect.of(conn).serialise(conn, "schema")  # concurrent workers must not race on CREATE TABLE
                 version = _check_version(conn, _where(eng))
+                if stamp:
+                    _migrate(conn)
                 metadata.create_all(conn)
                 _add_missing_columns(conn)
                 if conn.execute(sa.select(meta.c.value).where(meta.c.key == "db_id")).scalar() is None:
@@ -332,6 +337,19 @@ def _engine(url: str, key: str, create: bool, stamp: bool = True) -> Engine:
         raise DatabaseError(f"cannot use database {_safe(url)}: {_first_line(e)}") from None
     _ENGINES[key] = eng
     return eng
+
+
+def _migrate(conn: Connection) -> None:
+    """Bring an older schema up to this one, inside the opening writer's transaction (all or nothing)."""
+    insp = sa.inspect(conn)
+    if insp.has_table("workers"):  # 2 -> 3: the slots' table was "workers"
+        if not insp.has_table("slots"):
+            conn.execute(sa.text("ALTER TABLE workers RENAME TO slots"))
+        else:  # a reader of this rpp already created an empty "slots" beside it
+            cols = "id, host, pid, device, started, last_seen"
+            conn.execute(sa.text(f"INSERT INTO slots ({cols}) SELECT {cols} FROM workers "
+                                 "WHERE id NOT IN (SELECT id FROM slots)"))
+            conn.execute(sa.text("DROP TABLE workers"))
 
 
 def _add_missing_columns(conn: Connection) -> None:

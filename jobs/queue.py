@@ -16,7 +16,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
 from . import dialect
-from .db import artefacts, job_deps, job_logs, jobs, metrics, now, now_sql, read, transaction, workers
+from .db import artefacts, job_deps, job_logs, jobs, metrics, now, now_sql, read, slots, transaction
 from .grid import JobSpec
 
 
@@ -169,7 +169,7 @@ def _statements(dialect_name: str) -> dict[str, sa.Executable]:
         "beat": jobs.update().where(fence).values(lease_until=t + lease, heartbeat=t,
                                                   step=sa.bindparam("step", type_=sa.Integer),
                                                   total_steps=sa.bindparam("total", type_=sa.Integer)),
-        "seen": workers.update().where(workers.c.id == sa.bindparam("f_worker")).values(last_seen=t),
+        "seen": slots.update().where(slots.c.id == sa.bindparam("f_worker")).values(last_seen=t),
     }
 
 
@@ -343,8 +343,9 @@ def cancel_ids(conn: Connection, ids: list[int]) -> int:
                         .values(status="cancelled", finished=t, lease_until=None)).rowcount
 
 
-def register_worker(eng: Engine, worker: str, host: str, pid: int, device: str) -> None:
+def register_slot(eng: Engine, slot: str, host: str, pid: int, device: str) -> None:
+    """Record a worker slot (``slot`` = host:pid) as started now; heartbeats update its ``last_seen``."""
     with transaction(eng) as conn:
         t = now(conn)
-        conn.execute(workers.delete().where(workers.c.id == worker))
-        conn.execute(workers.insert().values(id=worker, host=host, pid=pid, device=device, started=t, last_seen=t))
+        conn.execute(slots.delete().where(slots.c.id == slot))
+        conn.execute(slots.insert().values(id=slot, host=host, pid=pid, device=device, started=t, last_seen=t))

@@ -147,7 +147,7 @@ class Slot:
         print(f"[{time.strftime('%H:%M:%S')} {self.worker} {self.device}] {text}", file=self.term, flush=True)
 
     def run(self) -> int:
-        queue.register_worker(self.eng, self.worker, self.host, os.getpid(), self.device)
+        queue.register_slot(self.eng, self.worker, self.host, os.getpid(), self.device)
         last_sweep = 0.0
         while not self.stop.is_set():
             if self.max_jobs is not None and self.jobs_done >= self.max_jobs:

@@ -349,3 +349,41 @@ def test_schema_version_is_stamped_and_a_newer_database_refused(tmp_path):
         assert r.returncode == 2, (module, r.stdout, r.stderr)
         assert_one_clean_line(r.stderr, f"schema version {SCHEMA_VERSION + 1}, newer than this rpp's")
     assert hashlib.sha256(db.read_bytes()).hexdigest() == digest
+
+
+def test_a_version_2_database_is_upgraded_by_a_writer_and_read_as_is_by_readers(tmp_path):
+    """Schema 2 kept the slots in a table called ``workers``: readers use such a database as it is,
+    the first writer renames the table (rows kept) and stamps version 3, and a worker then registers in it."""
+    import sqlite3
+
+    db = tmp_path / "results.db"
+    h = JobsHarness(f"sqlite:///{db}", tmp_path)
+    h.submit(h.grid("g", seeds=1))
+    forget_engines(h.url)
+    c = sqlite3.connect(db, isolation_level=None)
+    try:  # make it what schema 2 wrote
+        c.execute("ALTER TABLE slots RENAME TO workers")
+        c.execute("INSERT INTO workers (id, host, pid, device, started, last_seen) VALUES ('h:1', 'h', 1, 'cpu', 0, 0)")
+        c.execute("UPDATE meta SET value='2' WHERE key='schema_version'")
+        c.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
+    finally:
+        c.close()
+    r = h.cli("jobs.status")
+    assert r.returncode == 0 and "g" in r.stdout, r.stderr
+    c = sqlite3.connect(db)
+    try:
+        assert c.execute("SELECT value FROM meta WHERE key='schema_version'").fetchall() == [("2",)]
+    finally:
+        c.close()
+    r = h.cli("jobs.worker", "--until-empty", "--devices", "cpu")
+    assert r.returncode == 0, r.stderr
+    c = sqlite3.connect(db)
+    try:
+        tables = {t for (t,) in c.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        assert "slots" in tables and "workers" not in tables
+        assert c.execute("SELECT value FROM meta WHERE key='schema_version'").fetchall() == [("3",)]
+        ids = [i for (i,) in c.execute("SELECT id FROM slots")]
+        assert "h:1" in ids and len(ids) == 2  # the old row kept, the new slot registered
+        assert c.execute("SELECT status FROM jobs").fetchall() == [("done",)]
+    finally:
+        c.close()
