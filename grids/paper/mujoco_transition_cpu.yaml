@@ -1,13 +1,23 @@
-# The transition models on the CPU-sized SAC grid's buffers (grids/paper/mujoco_sac_cpu.yaml: Hopper-v5,
-# 100k steps, 4 seeds); otherwise the paper protocol of mujoco_transition.yaml.
+# The transition models on the CPU-sized SAC grid's buffers (grids/paper/mujoco_sac_cpu.yaml, 100k steps;
+# its baseline jobs publish the buffers), sized for a 2-core CPU: 200 epochs instead of the paper's 500
+# (measured here: ~1 s per epoch for the MLP, ~3 s for the RPP, with 4 busy processes on 2 cores).
+# The paper variant only where its reps differ from the verified ones (Swimmer's; Hopper's and
+# Walker2d's are the same). Submit each env with the seeds whose SAC job exists, e.g.
+#   python -m jobs.submit grids/paper/mujoco_transition_cpu.yaml 'grid.env=[Hopper-v5]' 'seeds=[0,1]'
 name: mujoco_transition_cpu
 experiment: mujoco_transition
-seeds: 4
+seeds: 2
 grid:
-  env: [Hopper-v5]
+  env: [Hopper-v5, Swimmer-v5, Walker2d-v5]
   model: [mlp, rpp]
   variant: [verified, paper]
+config:
+  epochs: 200
+  eval_every: 20
+  checkpoint_every: 20
 exclude:
   - {model: mlp, variant: paper}
+  - {env: Hopper-v5, variant: paper}
+  - {env: Walker2d-v5, variant: paper}
 needs:
   replay_buffer: {grid: mujoco_sac_cpu, match: [env, seed], where: {model: mlp}}
