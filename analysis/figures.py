@@ -50,6 +50,37 @@ def save_figure(fig, path: Path, formats: tuple[str, ...] = ("png", "pdf"), dpi:
     return written
 
 
+def prior_sweep_figure(frame, refs: dict[str, float], title: str, ylabel: str, path: Path,
+                       rows: tuple[str, str], cols: tuple[str, str], line_label: str) -> list[Path]:
+    """A two-prior sweep: left, the heat map of the mean error (log colour) over ``rows`` x ``cols``
+    (each ``(column, axis label)``) with the values written in; right, the error against ``cols`` (mean ±
+    std over seeds), one line per ``rows`` value, and the reference models (``refs``: label -> mean) as
+    horizontal lines. ``frame`` has the two columns and ``mean``, ``std``."""
+    import numpy as np
+    from matplotlib.colors import LogNorm
+
+    (rk, rlabel), (ck, clabel) = rows, cols
+    heat = frame.pivot(index=rk, columns=ck, values="mean").sort_index()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    im = a.imshow(heat.values, origin="lower", cmap="viridis", norm=LogNorm(), aspect="auto")
+    a.set(xticks=range(heat.shape[1]), xticklabels=[f"{v:g}" for v in heat.columns],
+          yticks=range(heat.shape[0]), yticklabels=[f"{v:g}" for v in heat.index],
+          xlabel=clabel, ylabel=rlabel, title=title)
+    for (i, j), v in np.ndenumerate(heat.values):
+        if np.isfinite(v):
+            a.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
+    fig.colorbar(im, ax=a, label=ylabel)
+    for rv, d in frame.sort_values(ck).groupby(rk):
+        b.errorbar(d[ck], d["mean"], yerr=d["std"].fillna(0), marker="o", ms=3, capsize=2,
+                   label=f"{line_label} {rv:g}")
+    for k, (name, v) in enumerate(refs.items()):
+        b.axhline(v, color="k", ls=["--", ":"][k % 2], label=name)
+    b.set(xscale="log", yscale="log", xlabel=clabel, ylabel=ylabel, title=f"{title}: against {ck}")
+    b.legend(fontsize="x-small")
+    b.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
 def plot_curves(metrics, key: str, by: list[str], ax, logy: bool | None = None,
                 xlabel: str = "optimizer step") -> None:
     """Mean ± std over seeds of ``key`` against step, one line per setting (band: ± one std).

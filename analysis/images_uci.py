@@ -7,6 +7,9 @@ Writes, for every ``uci`` grid in the database (or the ``--grid`` ones):
   uci_test_rmse.png / .pdf   every seed's test RMSE per data set and model
 
   images_table.md / .csv  per data set (cifar10, digits) and model: test accuracy and NLL over seeds
+  <grid>.png / .pdf / .csv  for a grid sweeping the two paths' weight decays (conv_wd x basic_wd, e.g.
+                          uci_prior_sweep): RPP's test RMSE heat map and against the free path's prior,
+                          conv and MLP of the same data set and standardisation as references
 
 Examples:
   python -m analysis.images_uci --out figures/uci
@@ -24,14 +27,21 @@ import pandas as pd
 from jobs import results
 from jobs.cli import run
 
-from .figures import save_figure
+from .figures import prior_sweep_figure, save_figure
 from .frames import markdown, spread
 
 MODELS = [("conv", "conv"), ("mlp", "MLP"), ("rpp", "RPP (conv + FC)")]
 
 
-def uci_jobs(jobs: pd.DataFrame) -> pd.DataFrame:
-    return jobs[(jobs.experiment == "uci") & (jobs.status == "done")] if not jobs.empty else jobs
+def uci_jobs(jobs: pd.DataFrame, sweeps: bool = False) -> pd.DataFrame:
+    """The finished uci jobs; without ``sweeps``, less the grids that sweep RPP's two weight decays (their
+    RPP rows are not one model: they get their own figure)."""
+    done = jobs[(jobs.experiment == "uci") & (jobs.status == "done")] if not jobs.empty else jobs
+    if sweeps or done.empty or "conv_wd" not in done:
+        return done
+    rpp = done[done.model == "rpp"]
+    varied = rpp.groupby("grid")[["conv_wd", "basic_wd"]].nunique().max(axis=1)
+    return done[~done.grid.isin(varied[varied > 1].index)]
 
 
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -99,6 +109,39 @@ def figure(jobs: pd.DataFrame, path: Path) -> list[Path]:
     return save_figure(fig, path)
 
 
+def sweep_frame(jobs: pd.DataFrame) -> pd.DataFrame:
+    """conv_wd x basic_wd -> mean, std, n of RPP's test RMSE over seeds (a prior sweep grid's jobs)."""
+    done = uci_jobs(jobs, sweeps=True)
+    done = done[done.model == "rpp"] if not done.empty else done
+    if done.empty or done.conv_wd.nunique() < 2 or done.basic_wd.nunique() < 2:
+        return pd.DataFrame()
+    g = done.groupby(["conv_wd", "basic_wd"])["summary.test_rmse"]
+    return pd.DataFrame({"mean": g.mean(), "std": g.std(), "n": g.count()}).reset_index()
+
+
+def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
+    """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
+    written = []
+    done = uci_jobs(jobs, sweeps=True)
+    for grid, d in done.groupby("grid") if not done.empty else ():
+        frame = sweep_frame(d)
+        if frame.empty:
+            continue
+        ds, st = d.dataset.iloc[0], d.standardize.iloc[0] if "standardize" in d else "none"
+        ref = done[(done.dataset == ds) & (done.grid != grid)]
+        if "standardize" in ref:
+            ref = ref[ref.standardize == st]
+        refs = {f"{label} (mean)": ref.loc[ref.model == m, "summary.test_rmse"].mean()
+                for m, label in MODELS[:2] if (ref.model == m).any()}
+        frame.to_csv(out / f"{grid}.csv", index=False)
+        written.append(out / f"{grid}.csv")
+        wd = "(weight decay; prior variance 1 / (2 n wd))"
+        written += prior_sweep_figure(frame, refs, f"{ds} ({st}): RPP's two priors", "test RMSE", out / grid,
+                                      rows=("conv_wd", f"conv path {wd}"), cols=("basic_wd", f"fully connected path {wd}"),
+                                      line_label="RPP, conv_wd")
+    return written
+
+
 def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
     jobs = results.jobs(db, grids)
     images = image_table(jobs)
@@ -112,6 +155,7 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
         written[0].write_text(markdown(table(jobs)))
         numbers(jobs).to_csv(written[1], index=False)
         written += figure(jobs, out / "uci_test_rmse")
+        written += sweep_figures(jobs, out)
     if not images.empty:
         (out / "images_table.md").write_text(markdown(images))
         images.to_csv(out / "images_table.csv", index=False)

@@ -30,7 +30,7 @@ import pandas as pd
 from jobs import results
 from jobs.cli import run
 
-from .figures import save_figure
+from .figures import prior_sweep_figure, save_figure
 from .frames import markdown, spread
 
 MODELS = ["mlp", "emlp", "rpp"]
@@ -127,31 +127,11 @@ def ablation_frame(jobs: pd.DataFrame, key: str) -> pd.DataFrame:
 
 
 def ablation_figure(frame: pd.DataFrame, refs: dict[str, float], title: str, ylabel: str, path: Path) -> list[Path]:
-    """Left: heat map of the mean error (log colour) over the two prior variances; right: error against
-    the free path's prior variance, one line per equivariant prior variance, MLP / EMLP dashed."""
-    import numpy as np
-    from matplotlib.colors import LogNorm
-
-    heat = frame.pivot(index="equiv_prior_var", columns="basic_prior_var", values="mean").sort_index()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    im = a.imshow(heat.values, origin="lower", cmap="viridis", norm=LogNorm(), aspect="auto")
-    a.set(xticks=range(heat.shape[1]), xticklabels=[f"{v:g}" for v in heat.columns],
-          yticks=range(heat.shape[0]), yticklabels=[f"{v:g}" for v in heat.index],
-          xlabel="free-path prior variance (basic_prior_var)", ylabel="equivariant prior variance", title=title)
-    for (i, j), v in np.ndenumerate(heat.values):
-        if np.isfinite(v):
-            a.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=7, color="w")
-    fig.colorbar(im, ax=a, label=ylabel)
-    for ev, d in frame.sort_values("basic_prior_var").groupby("equiv_prior_var"):
-        b.errorbar(d.basic_prior_var, d["mean"], yerr=d["std"].fillna(0), marker="o", ms=3, capsize=2,
-                   label=f"RPP, equivariant var {ev:g}")
-    for k, (name, v) in enumerate(refs.items()):
-        b.axhline(v, color="k", ls=["--", ":"][k % 2], label=name)
-    b.set(xscale="log", yscale="log", xlabel="free-path prior variance (basic_prior_var)", ylabel=ylabel,
-          title=f"{title}: against the free path's prior")
-    b.legend(fontsize="x-small")
-    b.grid(alpha=0.3)
-    return save_figure(fig, path)
+    """The heat map of the mean error over the two prior variances and the error against the free path's
+    prior variance, MLP / EMLP dashed (:func:`analysis.figures.prior_sweep_figure`)."""
+    return prior_sweep_figure(frame, refs, title, ylabel, path, rows=("equiv_prior_var", "equivariant prior variance"),
+                              cols=("basic_prior_var", "free-path prior variance (basic_prior_var)"),
+                              line_label="RPP, equivariant var")
 
 
 # equivariance learned (section 5.3): RPP's equivariance error over training, per task

@@ -79,6 +79,7 @@ def test_smoke_grid_and_analysis(tmp_path):
     root = Path(__file__).resolve().parents[1]
     url = f"sqlite:///{tmp_path / 'r.db'}"
     submit(engine(url), load_specs(root / "grids/smoke/uci.yaml"))
+    submit(engine(url), load_specs(root / "grids/smoke/uci_prior_sweep.yaml"))
     env = {**os.environ, "PYTHONPATH": str(root)}
     out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
                           "--poll", "0.2", "--runs-dir", str(tmp_path / "runs"), "--progress", "off"],
@@ -92,3 +93,20 @@ def test_smoke_grid_and_analysis(tmp_path):
     assert [r.split(" | ")[1] for r in table[2:]] == ["conv", "MLP", "RPP (conv + FC)"]
     assert table[2:][0].count("**") + table[2:][1].count("**") + table[2:][2].count("**") == 2  # one best
     assert (tmp_path / "f" / "uci_test_rmse.png").stat().st_size > 5000
+    # the prior sweep: its own heat map (its RPP runs are not the table's RPP row)
+    sweep = (tmp_path / "f" / "uci_prior_sweep_smoke.csv").read_text().splitlines()
+    assert sweep[0] == "conv_wd,basic_wd,mean,std,n" and len(sweep) == 5
+    assert (tmp_path / "f" / "uci_prior_sweep_smoke.png").stat().st_size > 5000
+
+
+def test_nll_noise_from_held_out_rows(tmp_path):
+    """val_fraction keeps training rows out to fit the NLL's noise variance; 0 (default) is the old run."""
+    exp = get("uci")
+    base = {"model": "mlp", "ch": 8, "num_layers": 2, "epochs": 2, "checkpoint_every": 0, "eval_every": 1}
+    old = exp.run(exp.validate(base), PrintLogger(tmp_path / "a", every=10**9))
+    new = exp.run(exp.validate({**base, "val_fraction": 0.2}), PrintLogger(tmp_path / "b", every=10**9))
+    assert (old["n_train"], old["n_val"], old["n_test"]) == (353, 0, 89) and "val_rmse" not in old
+    assert (new["n_train"], new["n_val"], new["n_test"]) == (282, 71, 89) and new["val_rmse"] > 0
+    assert exp.identity(exp.validate(base)) == exp.identity(exp.validate({**base, "val_fraction": 0.0}))
+    with pytest.raises(ValueError, match="below 0.9"):
+        exp.run(exp.validate({**base, "val_fraction": 0.95}), PrintLogger(tmp_path / "c", every=10**9))

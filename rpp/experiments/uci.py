@@ -19,8 +19,11 @@ header), ``data_dir`` from the config or ``$RPP_DATA``; ``diabetes`` is scikit-l
 (442 x 10), so the pipeline runs offline. ``split``: ``original`` (first 80% train, last 20% test, in
 file order: every seed sees the same split) or ``shuffled`` (a seeded permutation). ``standardize``:
 ``none`` (the original) or ``zscore`` (features and target by the training set's mean and std; errors
-reported in the target's units either way). Metrics: test RMSE, and the Gaussian NLL with the noise
-variance fitted on the training residuals.
+reported in the target's units either way). Metrics: test RMSE, and the Gaussian NLL of the test
+targets under a homoscedastic noise whose variance is fitted on held-out residuals: ``val_fraction`` of
+the training rows (the last ones, after any shuffle) are kept out of training for it. With
+``val_fraction: 0`` (the default, as the runs before it) the variance is fitted on the training
+residuals, which makes the NLL explode for a model that interpolates its training set.
 """
 from __future__ import annotations
 
@@ -124,7 +127,11 @@ def run(cfg: dict, log) -> dict:
     rows = load(cfg["dataset"], data_dir(cfg["data_dir"]))
     if cfg["split"] == "shuffled":
         rows = rows[np.random.default_rng(1000 + cfg["seed"]).permutation(len(rows))]
-    n_tr = int(len(rows) * (1 - cfg["test_fraction"]))
+    n_fit = int(len(rows) * (1 - cfg["test_fraction"]))  # training + validation rows
+    if not cfg["val_fraction"] < 0.9:
+        raise ValueError(f"val_fraction must be below 0.9, got {cfg['val_fraction']}")
+    n_val = int(round(n_fit * cfg["val_fraction"]))
+    n_tr = n_fit - n_val
     X, y = rows[:, :-1], rows[:, -1]
     mx, sx, my, sy = np.zeros(X.shape[1]), np.ones(X.shape[1]), 0.0, 1.0
     if cfg["standardize"] == "zscore":
@@ -134,7 +141,9 @@ def run(cfg: dict, log) -> dict:
     shape = grid_shape(cfg["dataset"], X.shape[1])
     imgs = as_images((X - mx) / sx, shape)
     t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
-    Xtr, Xte, ytr, yte = t(imgs[:n_tr]), t(imgs[n_tr:]), t((y[:n_tr] - my) / sy), t((y[n_tr:] - my) / sy)
+    Xtr, ytr = t(imgs[:n_tr]), t((y[:n_tr] - my) / sy)
+    Xva, yva = t(imgs[n_tr:n_fit]), t((y[n_tr:n_fit] - my) / sy)
+    Xte, yte = t(imgs[n_fit:]), t((y[n_fit:] - my) / sy)
 
     net = build_net(cfg["model"], shape, cfg, n_tr, device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg["lr"])
@@ -147,10 +156,14 @@ def run(cfg: dict, log) -> dict:
         with torch.no_grad():
             r_tr = (predict(Xtr) - ytr) * sy
             r_te = (predict(Xte) - yte) * sy
-        noise = float(r_tr.pow(2).mean()) + 1e-12  # homoscedastic noise fitted on the training residuals
+            r_va = (predict(Xva) - yva) * sy if n_val else r_tr
+        noise = float(r_va.pow(2).mean()) + 1e-12  # homoscedastic noise, fitted on held-out rows if any
         nll = 0.5 * math.log(2 * math.pi * noise) + float(r_te.pow(2).mean()) / (2 * noise)
-        return {"test_rmse": float(r_te.pow(2).mean().sqrt()), "test_nll": nll,
-                "train_rmse": float(r_tr.pow(2).mean().sqrt())}
+        out = {"test_rmse": float(r_te.pow(2).mean().sqrt()), "test_nll": nll,
+               "train_rmse": float(r_tr.pow(2).mean().sqrt())}
+        if n_val:
+            out["val_rmse"] = float(r_va.pow(2).mean().sqrt())
+        return out
 
     def evaluate() -> dict[str, float]:
         res = metrics()
@@ -161,7 +174,7 @@ def run(cfg: dict, log) -> dict:
     if not train_map(net, opt, n_tr, cfg, log, lambda idx: (net(Xtr[idx]).squeeze(-1) - ytr[idx]).pow(2).mean(),
                      evaluate, lr_factor=cosine):
         return {}
-    return {**metrics(), "n_train": n_tr, "n_test": len(rows) - n_tr, "features": int(X.shape[1]),
+    return {**metrics(), "n_train": n_tr, "n_val": n_val, "n_test": len(rows) - n_fit, "features": int(X.shape[1]),
             "grid": f"{shape[0]}x{shape[1]}", "params": sum(p.numel() for p in net.parameters())}
 
 
@@ -188,6 +201,8 @@ EXPERIMENT = Experiment(
         "split": Param("str", "original", "original (first 80% train, file order) or shuffled (by seed)",
                        choices=("original", "shuffled")),
         "test_fraction": Param("float", 0.2, "the held-out share of the rows", min=0.01),
+        "val_fraction": Param("float", 0.0, "share of the training rows held out to fit the NLL's noise "
+                              "variance (0: fitted on the training residuals; below 0.9)", min=0.0, since="0.3"),
         "standardize": Param("str", "none", "none (the original) or zscore (by the training set)",
                              choices=("none", "zscore")),
         "schedule": Param("str", "cosine", "cosine (per epoch) or constant learning rate", choices=("cosine", "constant")),
