@@ -80,6 +80,7 @@ sys.path.insert(0, sys.argv[1])
 from rpp.groups import O
 from rpp.reps import Scalar, V
 from rpp.nn import RPPEMLP, EMLP
+torch.set_num_threads(1)  # as the parent: bit-exact means the same arithmetic (MKL picks threads by load)
 G = O(3)
 torch.manual_seed(12345)  # a different seed: every value must come from the state dict
 kind = sys.argv[3]
