@@ -51,6 +51,9 @@ def table(jobs: pd.DataFrame, at: tuple[int, ...] = (10, 100)) -> pd.DataFrame:
             row = {"env": env, "model": label}
             for h in hs:
                 row[f"error at {h} steps"] = spread(a[f"summary.rollout_err_h{h}"], 3, bounds=False)
+            div = f"summary.rollout_diverged_h{hs[-1]}"
+            if div in a and a[div].notna().any():  # runs before the divergence count have no column
+                row[f"diverged by {hs[-1]} steps"] = f"{a[div].mean():.0%}"
             row["s / epoch"] = f"{a['summary.epoch_s'].mean():.3g}"
             row["seeds"] = str(a.seed.nunique())
             rows.append(row)

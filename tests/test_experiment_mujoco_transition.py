@@ -110,3 +110,19 @@ def test_transition_grids_need_the_sac_baseline():
     assert all(s.needs[0].grid == "mujoco_sac" and s.needs[0].match["model"] == "mlp" for s in specs)
     smoke = load_specs(ROOT / "grids/smoke/mujoco_transition.yaml")
     assert {s.needs[0].grid for s in smoke} == {"mujoco_sac_smoke"}
+
+
+def test_a_diverged_rollout_counts_as_a_large_error_not_nan():
+    import torch
+
+    from rpp.experiments.mujoco_transition import DIVERGED, rollout_metrics
+
+    target = torch.zeros(4, 11, 3)
+    pred = torch.zeros(4, 11, 3)
+    pred[0, 5:] = float("inf")
+    pred[1, 8:] = float("nan")
+    pred[2, :, 0] = 3.0  # off by 1 in the mean over features
+    m = rollout_metrics(pred, target, [1, 5, 10])
+    assert m["rollout_err_h1"] == pytest.approx(0.25) and m["rollout_diverged_h1"] == 0
+    assert m["rollout_err_h5"] == pytest.approx((DIVERGED + 1) / 4) and m["rollout_diverged_h5"] == 0.25
+    assert m["rollout_err_h10"] == pytest.approx((2 * DIVERGED + 1) / 4) and m["rollout_diverged_h10"] == 0.5

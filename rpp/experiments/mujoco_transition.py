@@ -13,7 +13,10 @@ with swish, ``rpp`` an RPP-EMLP from ``state_rep + action_rep`` to ``state_rep``
 ``middle_rep`` as hidden layers and the paper's priors (1e6 equivariant, 3 free). The loss is the mean
 absolute error of the ``chunk_len``-step rollout from each chunk's first state under its actions (plus
 ``prior_penalty() / n_chunks``). Evaluations log the held-out rollout error (mean absolute error over
-the features) at each horizon in ``horizons`` and each RPP layer's free fraction.
+the features, averaged over the held-out trajectories) at each horizon in ``horizons`` and each RPP
+layer's free fraction. A rollout that diverges (its error non-finite or above ``DIVERGED`` = 1e6 in
+feature units) counts with error 1e6 rather than NaN, and ``rollout_diverged_h{H}`` logs the fraction of
+held-out trajectories that did so by horizon H.
 
 The released code has no such model (docs/original-code/transition-cifar-uci.md: its
 experiments/mujoco_models.py trains GRU / NODE / HNN pathway sums on smoothed, unstandardised chunks
@@ -89,6 +92,22 @@ class DeltaModel:
         return torch.stack(xs, 1)
 
 
+DIVERGED = 1e6
+"""The error a diverged held-out rollout counts with (feature units)."""
+
+
+def rollout_metrics(pred, target, horizons, scale: float = 1.0) -> dict[str, float]:
+    """``rollout_err_h{H}`` (mean over trajectories of the mean absolute feature error at step H, a
+    diverged trajectory counting :data:`DIVERGED`) and ``rollout_diverged_h{H}`` (the diverged fraction)
+    from predicted and true states ``(trajectories, T + 1, d)``."""
+    err = (pred - target).abs().mean(-1) * scale  # (trajectory, step)
+    diverged = ~(err <= DIVERGED)  # NaN and inf included
+    err = err.masked_fill(diverged, DIVERGED).mean(0)
+    out = {f"rollout_err_h{h}": float(err[h]) for h in horizons}
+    out.update({f"rollout_diverged_h{h}": float(diverged[:, h].float().mean()) for h in horizons})
+    return out
+
+
 def build_net(cfg: dict, sym, device):
     from rpp.nn import MLP, RPPEMLP
 
@@ -134,8 +153,7 @@ def run(cfg: dict, log) -> dict:
     def rollout_errors() -> dict[str, float]:
         with torch.no_grad():
             pred = model.rollout(te_x[:, 0], te_u[:, :max(horizons)])
-        err = (pred - te_x[:, :max(horizons) + 1]).abs().mean(-1).mean(0) * scale  # per horizon, in features
-        return {f"rollout_err_h{h}": float(err[h]) for h in horizons}
+        return rollout_metrics(pred, te_x[:, :max(horizons) + 1], horizons, scale)
 
     def evaluate() -> dict[str, float]:
         res = rollout_errors()
