@@ -51,7 +51,7 @@ def table(jobs: pd.DataFrame) -> pd.DataFrame:
         done = done.assign(dataset=[ds if st == "none" else f"{ds} ({st})"
                                     for ds, st in zip(done.dataset, done.standardize)])
     rows = []
-    for ds, d in done.groupby("dataset"):
+    for ds, d in done.groupby("dataset") if not done.empty else ():
         means = {m: d.loc[d.model == m, "summary.test_rmse"].mean() for m, _ in MODELS}
         best = min((m for m in means if pd.notna(means[m])), key=means.get, default=None)
         for m, label in MODELS:
@@ -69,7 +69,7 @@ def image_table(jobs: pd.DataFrame) -> pd.DataFrame:
     """dataset x model: test accuracy (the highest mean in bold) and NLL over seeds (experiment cifar10)."""
     done = jobs[(jobs.experiment == "cifar10") & (jobs.status == "done")] if not jobs.empty else jobs
     rows = []
-    for ds, d in done.groupby("dataset"):
+    for ds, d in done.groupby("dataset") if not done.empty else ():
         means = {m: d.loc[d.model == m, "summary.test_accuracy"].mean() for m, _ in MODELS}
         best = max((m for m in means if pd.notna(means[m])), key=means.get, default=None)
         for m, label in MODELS:

@@ -92,7 +92,7 @@ def _execute(notebook: Path, monkeypatch, **env) -> list:
 
 def test_every_notebook_is_tested():
     assert {p.name for p in NOTEBOOKS.glob("*.ipynb")} == {"quickstart.ipynb", "inertia.ipynb", "rl.ipynb",
-                                                           "synthetic.ipynb", "transition.ipynb"}
+                                                           "synthetic.ipynb", "transition.ipynb", "images_uci.ipynb"}
 
 
 def test_quickstart_notebook_executes(small_db, monkeypatch):
@@ -140,7 +140,8 @@ def test_inertia_notebook_executes(inertia_db, monkeypatch):
 
 @pytest.mark.parametrize("notebook,grid_env", [("quickstart.ipynb", "RPP_NOTEBOOK_GRID"),
                                                ("inertia.ipynb", "RPP_INERTIA_GRID"), ("rl.ipynb", "RPP_RL_GRID"),
-                                               ("synthetic.ipynb", "RPP_UNUSED"), ("transition.ipynb", "RPP_UNUSED")])
+                                               ("synthetic.ipynb", "RPP_UNUSED"), ("transition.ipynb", "RPP_UNUSED"),
+                                               ("images_uci.ipynb", "RPP_UNUSED")])
 @pytest.mark.parametrize("where", ["no_database", "no_grid"])
 def test_notebooks_say_which_grid_to_run(small_db, tmp_path, monkeypatch, notebook, grid_env, where):
     """On a database without their grid (make demo's, say), or no database at all, every notebook runs

@@ -65,7 +65,7 @@ def test_short_runs_learn(model, tmp_path):
     assert np.isfinite(after["test_nll"]) and after["grid"] == "4x4" and after["n_train"] == 353
 
 
-def test_smoke_grid_and_analysis(tmp_path):
+def test_smoke_grid_and_analysis(tmp_path, monkeypatch):
     """grids/smoke/uci.yaml through a real worker, then analysis.images_uci's CLI and the README table builder."""
     import os
     import subprocess
@@ -97,6 +97,10 @@ def test_smoke_grid_and_analysis(tmp_path):
     sweep = (tmp_path / "f" / "uci_prior_sweep_smoke.csv").read_text().splitlines()
     assert sweep[0] == "conv_wd,basic_wd,mean,std,n" and len(sweep) == 5
     assert (tmp_path / "f" / "uci_prior_sweep_smoke.png").stat().st_size > 5000
+    from test_analysis import NOTEBOOKS, _execute
+
+    outputs = _execute(NOTEBOOKS / "images_uci.ipynb", monkeypatch, JOBS_DB=url)
+    assert any("RPP (conv + FC)" in o.get("data", {}).get("text/markdown", "") for o in outputs)
 
 
 def test_nll_noise_from_held_out_rows(tmp_path):
