@@ -49,7 +49,10 @@ def record(device: str, threads: int | None) -> dict:
     commit, dirty = git_state()
     rec = {"rpp": ver("rpp"), "git_commit": commit, "git_dirty": dirty, "torch": ver("torch"),
            "python": platform.python_version(), "threads": threads, "device": device, "cpu": cpu_model(),
-           "host": platform.node()}
+           "host": platform.node(),
+           # the numerics below torch: a rerun on another CPU or with another simulator build is a
+           # different run (Hopper SAC moved from 1678 to 2780 on an AMD EPYC with mujoco 4.1.0)
+           "libs": {p: v for p in ("numpy", "mujoco", "gymnasium") if (v := ver(p)) is not None}}
     if device.startswith("cuda"):
         try:
             import torch
