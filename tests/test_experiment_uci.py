@@ -22,6 +22,10 @@ def test_loaders_read_mat_and_csv_in_file_order(tmp_path):
     np.testing.assert_array_equal(load("yacht", tmp_path), rows)
     d = load("diabetes", tmp_path)
     assert d.shape == (442, 11)
+    from rpp.experiments.uci import digest
+
+    assert digest(load("energy", tmp_path)) == digest(load("yacht", tmp_path)) != digest(rows + 1)
+    assert digest(d) == "839c546b0b4ac02c"  # scikit-learn's bundled diabetes, unscaled (the README's)
     with pytest.raises(FileNotFoundError, match="concrete.mat"):
         load("concrete", tmp_path)
 

@@ -19,7 +19,8 @@ header), ``data_dir`` from the config or ``$RPP_DATA``; ``diabetes`` is scikit-l
 (442 x 10), so the pipeline runs offline. ``split``: ``original`` (first 80% train, last 20% test, in
 file order: every seed sees the same split) or ``shuffled`` (a seeded permutation). ``standardize``:
 ``none`` (the original) or ``zscore`` (features and target by the training set's mean and std; errors
-reported in the target's units either way). Metrics: test RMSE, and the Gaussian NLL of the test
+reported in the target's units either way). Each job's summary records ``data_digest`` (:func:`digest`
+of the rows it read). Metrics: test RMSE, and the Gaussian NLL of the test
 targets under a homoscedastic noise whose variance is fitted on held-out residuals: ``val_fraction`` of
 the training rows (the last ones, after any shuffle) are kept out of training for it. With
 ``val_fraction: 0`` (the default, as the runs before it) the variance is fitted on the training
@@ -75,6 +76,14 @@ def load(name: str, root: Path) -> np.ndarray:
                       "set data_dir or $RPP_DATA (the UCI regression .mat bundle of Wilson et al.; see the README)")
 
 
+def digest(rows: np.ndarray) -> str:
+    """SHA-256 (first 16 hex digits) of the rows as loaded, float64 row-major: the same for a .mat and a
+    .csv holding the same numbers, so two machines can tell whether they ran on the same data."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(rows, dtype=np.float64).tobytes()).hexdigest()[:16]
+
+
 def grid_shape(name: str, d: int) -> tuple[int, int]:
     if name in GRIDS and GRIDS[name][0] * GRIDS[name][1] >= d:
         return GRIDS[name]
@@ -125,6 +134,7 @@ def run(cfg: dict, log) -> dict:
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
     rows = load(cfg["dataset"], data_dir(cfg["data_dir"]))
+    data_digest = digest(rows)
     if cfg["split"] == "shuffled":
         rows = rows[np.random.default_rng(1000 + cfg["seed"]).permutation(len(rows))]
     n_fit = int(len(rows) * (1 - cfg["test_fraction"]))  # training + validation rows
@@ -174,7 +184,7 @@ def run(cfg: dict, log) -> dict:
     if not train_map(net, opt, n_tr, cfg, log, lambda idx: (net(Xtr[idx]).squeeze(-1) - ytr[idx]).pow(2).mean(),
                      evaluate, lr_factor=cosine):
         return {}
-    return {**metrics(), "n_train": n_tr, "n_val": n_val, "n_test": len(rows) - n_fit, "features": int(X.shape[1]),
+    return {**metrics(), "n_train": n_tr, "n_val": n_val, "n_test": len(rows) - n_fit, "data_digest": data_digest, "features": int(X.shape[1]),
             "grid": f"{shape[0]}x{shape[1]}", "params": sum(p.numel() for p in net.parameters())}
 
 
