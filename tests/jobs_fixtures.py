@@ -318,3 +318,19 @@ def jq(db_url, tmp_path):
         yield h
     finally:
         h.close()
+
+
+def run_grids(url: str, runs_dir: Path, *grids, workers: int = 2, timeout: float = 300) -> None:
+    """Submit grid files to ``url`` (each a path, or ``(path, [overrides])``), then run them to the end with
+    a real ``jobs.worker --until-empty`` process; asserts that it exits 0."""
+    from jobs.db import engine
+    from jobs.grid import load_specs
+    from jobs.queue import submit
+
+    for g in grids:
+        path, overrides = (g, []) if isinstance(g, (str, Path)) else g
+        submit(engine(url), load_specs(Path(path), list(overrides)))
+    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", str(workers),
+                          "--until-empty", "--poll", "0.1", "--runs-dir", str(runs_dir), "--progress", "off"],
+                         env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=timeout)
+    assert out.returncode == 0, out.stderr

@@ -11,9 +11,7 @@ import pytest
 
 from analysis.frames import curves, setting_columns, summary_table
 from jobs import results
-from jobs.db import engine
-from jobs.grid import load_specs
-from jobs.queue import submit
+from jobs_fixtures import run_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,12 +24,7 @@ def small_db(tmp_path_factory):
     grid = tmp / "g.yaml"
     grid.write_text("name: agrid\nexperiment: selftest\nseeds: 3\ngrid:\n  steps: [5, 8]\n"
                     "overrides:\n  - match: {steps: 8, seed: 2}\n    set: {fail_at_step: 3}\nmax_attempts: 1\n")
-    submit(engine(url), load_specs(grid))
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--until-empty", "--poll", "0.1",
-                          "--runs-dir", str(tmp / "runs"), "--progress", "off"],
-                         env=env, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
+    run_grids(url, tmp / "runs", grid, workers=1, timeout=120)
     return url, tmp
 
 
@@ -107,13 +100,8 @@ def inertia_db(tmp_path_factory):
     url = f"sqlite:///{tmp / 'results.db'}"
     tiny = ["seeds=1", "config.epochs=2", "config.ch=8", "config.n_train=32", "config.n_test=32",
             "config.batch_size=16", "config.eval_every=1", "config.checkpoint_every=0"]
-    submit(engine(url), load_specs(ROOT / "grids/paper/inertia.yaml", tiny))
-    submit(engine(url), load_specs(ROOT / "grids/paper/inertia_prior_ablation.yaml",
-                                   [*tiny, "grid.basic_prior_var=[0.001,1.0]"]))
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
-                          "--poll", "0.1", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
+    run_grids(url, tmp / "runs", (ROOT / "grids/paper/inertia.yaml", tiny),
+              (ROOT / "grids/paper/inertia_prior_ablation.yaml", [*tiny, "grid.basic_prior_var=[0.001,1.0]"]))
     return url, tmp
 
 

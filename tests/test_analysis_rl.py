@@ -11,8 +11,7 @@ import pytest
 
 from jobs import results
 from jobs.db import engine
-from jobs.grid import load_specs
-from jobs.queue import submit
+from jobs_fixtures import run_grids
 
 pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")
@@ -25,12 +24,8 @@ def sac_db(tmp_path_factory):
     """grids/smoke/mujoco_sac.yaml as it is (the CI smoke run), plus a second seed of the MLP."""
     tmp = tmp_path_factory.mktemp("rl")
     url = f"sqlite:///{tmp / 'results.db'}"
-    submit(engine(url), load_specs(ROOT / "grids/smoke/mujoco_sac.yaml"))
-    submit(engine(url), load_specs(ROOT / "grids/smoke/mujoco_sac.yaml", ["seeds=[1]", "grid.model=[mlp]"]))
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
-                          "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stderr
+    run_grids(url, tmp / "runs", ROOT / "grids/smoke/mujoco_sac.yaml",
+              (ROOT / "grids/smoke/mujoco_sac.yaml", ["seeds=[1]", "grid.model=[mlp]"]), timeout=900)
     return url, tmp
 
 
@@ -86,11 +81,7 @@ def transition_db(sac_db):
     """grids/smoke/mujoco_transition.yaml on top of the smoke SAC grid: its jobs wait for the mlp SAC job
     and train on the replay buffer it published (the needs: path, end to end, with real workers)."""
     url, tmp = sac_db
-    submit(engine(url), load_specs(ROOT / "grids/smoke/mujoco_transition.yaml"))
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
-                          "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
+    run_grids(url, tmp / "runs", ROOT / "grids/smoke/mujoco_transition.yaml", timeout=600)
     return url, tmp
 
 

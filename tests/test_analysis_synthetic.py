@@ -11,9 +11,7 @@ import pandas as pd
 import pytest
 
 from jobs import results
-from jobs.db import engine
-from jobs.grid import load_specs
-from jobs.queue import submit
+from jobs_fixtures import run_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_train=32", "config.n_test=32",
@@ -24,19 +22,14 @@ TINY = ["config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_trai
 def windy_db(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("synthetic")
     url = f"sqlite:///{tmp / 'results.db'}"
-    submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum.yaml", ["seeds=[0,1]", *TINY]))
-    submit(engine(url), load_specs(ROOT / "grids/paper/windy_pendulum_original.yaml",
-                                   ["seeds=[0]", "grid.model=[mlp,rpp]", *TINY]))
     small = ["config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_train=64", "config.n_test=64",
              "config.batch_size=32", "config.eval_every=1", "config.checkpoint_every=0"]
-    submit(engine(url), load_specs(ROOT / "grids/paper/inertia.yaml", ["seeds=[0]", *small]))
-    submit(engine(url), load_specs(ROOT / "grids/paper/prior_var_modified_inertia.yaml",
-                                   ["seeds=[0]", "grid.equiv_prior_var=[0.5,5.0]", "grid.basic_prior_var=[0.5,5.0]",
-                                    *small]))
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
-                          "--poll", "0.2", "--runs-dir", str(tmp / "runs"), "--progress", "off"],
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stderr
+    run_grids(url, tmp / "runs", (ROOT / "grids/paper/windy_pendulum.yaml", ["seeds=[0,1]", *TINY]),
+              (ROOT / "grids/paper/windy_pendulum_original.yaml", ["seeds=[0]", "grid.model=[mlp,rpp]", *TINY]),
+              (ROOT / "grids/paper/inertia.yaml", ["seeds=[0]", *small]),
+              (ROOT / "grids/paper/prior_var_modified_inertia.yaml",
+               ["seeds=[0]", "grid.equiv_prior_var=[0.5,5.0]", "grid.basic_prior_var=[0.5,5.0]", *small]),
+              timeout=900)
     return url, tmp
 
 

@@ -10,7 +10,7 @@ import torch
 from rpp.groups import (O, S, SO, Z, BlockProduct, Cube, DirectProduct, DkeR3, O11, Parity, RubiksCube, Scaling,
                         SO11p, Sp, SU, TimeReversal, U, ZksZnxZn)
 from rpp.nn import BiLinear
-from rpp.reps import (PseudoScalar, Scalar, T, V, Vector, canonicalize_basis, equivariance_error, sparsify_basis,
+from rpp.reps import (Scalar, T, V, Vector, canonicalize_basis, equivariance_error, sparsify_basis,
                       uniform_rep)
 from tests.test_solver import brute_force_nullspace
 
@@ -129,7 +129,6 @@ def test_reps_of_a_block_product_and_of_its_factors_combine():
     b = T(1)(S(5)) * T(1)(SO(3))
     assert b.G == G and b.size() == a.size() and not torch.equal(b.rho(G.samples(1))[0], a.rho(G.samples(1))[0])
     assert (T(1)(S(5)) + T(1)(SO(3))).G == G
-    x = torch.randn(4, 8, dtype=DT)
     g = G.samples(3, generator=0)
     assert torch.allclose(V(G).rho(g), G.element({SO(3): g[:, 5:, 5:], S(5): g[:, :5, :5]}))
     with pytest.raises(ValueError, match="different groups"):

@@ -76,19 +76,12 @@ def test_smoke_grid_and_analysis(tmp_path, monkeypatch):
     import sys
     from pathlib import Path
 
-    from jobs.db import engine
-    from jobs.grid import load_specs
-    from jobs.queue import submit
+    from jobs_fixtures import run_grids
 
     root = Path(__file__).resolve().parents[1]
     url = f"sqlite:///{tmp_path / 'r.db'}"
-    submit(engine(url), load_specs(root / "grids/smoke/uci.yaml"))
-    submit(engine(url), load_specs(root / "grids/smoke/uci_prior_sweep.yaml"))
+    run_grids(url, tmp_path / "runs", root / "grids/smoke/uci.yaml", root / "grids/smoke/uci_prior_sweep.yaml")
     env = {**os.environ, "PYTHONPATH": str(root)}
-    out = subprocess.run([sys.executable, "-m", "jobs.worker", "--db", url, "--workers", "2", "--until-empty",
-                          "--poll", "0.2", "--runs-dir", str(tmp_path / "runs"), "--progress", "off"],
-                         env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
     out = subprocess.run([sys.executable, "-m", "analysis.images_uci", "--db", url, "--out", str(tmp_path / "f")],
                          env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -8,7 +8,7 @@ import sqlalchemy as sa
 
 from jobs import dialect
 from jobs.db import BadDatabaseURL, engine, now, read, transaction
-from tests.jobs_fixtures import db_url, forget_engines  # noqa: F401 - fixture
+from jobs_fixtures import forget_engines
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKEND_WORDS = ("PRAGMA", "julianday", "clock_timestamp", "pg_advisory", "sqlite_errorcode", "sqlstate",
@@ -49,7 +49,7 @@ def test_every_dialect_implements_the_interface(d):
     assert d.is_damaged(ValueError("not a driver error")) is False
 
 
-def test_each_backend_clock_and_serialise(db_url):  # noqa: F811
+def test_each_backend_clock_and_serialise(db_url):
     eng = engine(db_url)
     d = dialect.of(eng)
     with transaction(eng) as conn:
