@@ -119,6 +119,22 @@ def sweep_frame(jobs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({"mean": g.mean(), "std": g.std(), "n": g.count()}).reset_index()
 
 
+def sweep_table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """A prior sweep as a Markdown-ready grid: conv path decay (rows) x fully connected path decay
+    (columns), RPP's mean ± std test RMSE over seeds in each cell (the lowest in bold)."""
+    frame = sweep_frame(jobs)
+    if frame.empty:
+        return frame
+    best = frame["mean"].idxmin()
+    cells = {(r.conv_wd, r.basic_wd): (f"**{r['mean']:.3g} ± {r['std']:.2g}**" if i == best else
+                                       f"{r['mean']:.3g} ± {r['std']:.2g}") if r.n > 1 else f"{r['mean']:.3g}"
+             for i, r in frame.iterrows()}
+    cols = sorted(frame.basic_wd.unique())
+    rows = [{"conv_wd / basic_wd": f"{cw:g}", **{f"{bw:g}": cells.get((cw, bw), "-") for bw in cols},
+             "seeds": str(int(frame[frame.conv_wd == cw].n.max()))} for cw in sorted(frame.conv_wd.unique())]
+    return pd.DataFrame(rows)
+
+
 def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
     """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
     written = []
@@ -169,6 +185,8 @@ def _register() -> None:
 
     register("uci_diabetes", ("uci_diabetes",), lambda j: table(j["uci_diabetes"]),
              "UCI pipeline on scikit-learn's diabetes: conv vs MLP vs RPP, test RMSE and NLL")
+    register("uci_prior_sweep", ("uci_prior_sweep",), lambda j: sweep_table(j["uci_prior_sweep"]),
+             "RPP's two path priors on z-scored diabetes: test RMSE over conv_wd x basic_wd")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),
              "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")
 

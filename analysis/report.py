@@ -94,7 +94,7 @@ def register(name: str, grids: tuple[str, ...], build, doc: str) -> None:
 
 def _load_rl_tables() -> None:
     """Import the analysis modules that register tables of their own."""
-    from . import images_uci, rl, synthetic  # noqa: F401 - they register their tables (into analysis.report)
+    from . import images_uci, rl, synthetic, transition  # noqa: F401 - they register their tables (into analysis.report)
     from . import report as canonical  # under `python -m`, this module is __main__, not analysis.report
 
     if canonical.TABLES is not TABLES:

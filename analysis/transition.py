@@ -57,7 +57,9 @@ def table(jobs: pd.DataFrame, at: tuple[int, ...] = (10, 100)) -> pd.DataFrame:
             row["s / epoch"] = f"{a['summary.epoch_s'].mean():.3g}"
             row["seeds"] = str(a.seed.nunique())
             rows.append(row)
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows).fillna("-")  # a diverged count only for runs made since it is logged
+    first = [c for c in df.columns if c not in ("s / epoch", "seeds")]
+    return df[first + [c for c in ("s / epoch", "seeds") if c in df]]
 
 
 def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -110,6 +112,17 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
     written += figure(jobs, out / "transition_rollout")
     print(f"{len(jobs)} mujoco_transition jobs; wrote {', '.join(p.name for p in written)} to {out}/")
     return written
+
+
+def _register() -> None:
+    from .report import register
+
+    register("mujoco_transition_cpu", ("mujoco_transition_cpu",),
+             lambda j: table(j["mujoco_transition_cpu"][j["mujoco_transition_cpu"].experiment == "mujoco_transition"]),
+             "transition models on the CPU SAC grid's buffers: held-out rollout error at 10 and 100 steps")
+
+
+_register()
 
 
 def main() -> int:
