@@ -15,6 +15,11 @@ config:
   epochs: 200
   eval_every: 20
   checkpoint_every: 20
+overrides:
+  # its first run blew up inside a training rollout (states 1e22 at epoch 36, loss NaN, 3 attempts):
+  # the training rollouts clamp states to 10x the largest training |feature| (a no-op for the others)
+  - match: {env: Swimmer-v5, model: rpp, variant: verified}
+    set: {clip_states: 10.0}
 exclude:
   - {model: mlp, variant: paper}
   - {env: Hopper-v5, variant: paper}

@@ -16,7 +16,10 @@ absolute error of the ``chunk_len``-step rollout from each chunk's first state u
 the features, averaged over the held-out trajectories) at each horizon in ``horizons`` and each RPP
 layer's free fraction. A rollout that diverges (its error non-finite or above ``DIVERGED`` = 1e6 in
 feature units) counts with error 1e6 rather than NaN, and ``rollout_diverged_h{H}`` logs the fraction of
-held-out trajectories that did so by horizon H.
+held-out trajectories that did so by horizon H. A model whose bilinear layers make it grow faster than
+linearly can blow up inside a training rollout (an RPP on Swimmer reached states of 1e22 within 10
+steps at epoch 36 and its loss became NaN); ``clip_states: c`` clamps the training rollouts' states to
+``c`` times the largest |feature| seen in training (a no-op for a model that stays in range).
 
 The released code has no such model (docs/original-code/transition-cifar-uci.md: its
 experiments/mujoco_models.py trains GRU / NODE / HNN pathway sums on smoothed, unstandardised chunks
@@ -82,13 +85,16 @@ class DeltaModel:
     def __init__(self, net) -> None:
         self.net = net
 
-    def rollout(self, x0, us):
-        """States ``(batch, T + 1, d)`` from ``x0 (batch, d)`` under actions ``us (batch, T, k)``."""
+    def rollout(self, x0, us, bound: float | None = None):
+        """States ``(batch, T + 1, d)`` from ``x0 (batch, d)`` under actions ``us (batch, T, k)``; with
+        ``bound``, each predicted state clamped to [-bound, bound] (the same box for every feature, so it
+        commutes with the signed-permutation reps)."""
         import torch
 
         xs = [x0]
         for t in range(us.shape[1]):
-            xs.append(xs[-1] + self.net(torch.cat([xs[-1], us[:, t]], -1)))
+            x = xs[-1] + self.net(torch.cat([xs[-1], us[:, t]], -1))
+            xs.append(x if bound is None else x.clamp(-bound, bound))
         return torch.stack(xs, 1)
 
 
@@ -146,8 +152,10 @@ def run(cfg: dict, log) -> dict:
     opt = torch.optim.Adam(net.parameters(), lr=cfg["lr"])
     horizons = [h for h in cfg["horizons"] if h <= cfg["heldout_len"]]
 
+    bound = cfg["clip_states"] * float(tr_x.abs().max()) if cfg["clip_states"] else None
+
     def batch_loss(idx):
-        pred = model.rollout(tr_x[idx, 0], tr_u[idx])
+        pred = model.rollout(tr_x[idx, 0], tr_u[idx], bound)
         return (pred[:, 1:] - tr_x[idx, 1:]).abs().mean()
 
     def rollout_errors() -> dict[str, float]:
@@ -187,6 +195,8 @@ EXPERIMENT = Experiment(
         "horizons": Param("list", [1, 10, 25, 50, 100], "held-out rollout horizons logged"),
         "scale": Param("str", "none", "none (the original) or global (one std over all state features)",
                        choices=("none", "global")),
+        "clip_states": Param("float", 0.0, "training rollouts clamp predicted states to this many times the "
+                             "largest |feature| of the training states (0: no clamp)", min=0.0, since="0.3"),
         "ch": Param("int", 256, "MLP hidden width (the RPP model uses the env's middle_rep)", min=1),
         "num_layers": Param("int", 2, "hidden layers", min=1),
         "equiv_prior_var": Param("float", 1e6, "RPP: prior variance of the equivariant path", min=0),
