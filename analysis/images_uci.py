@@ -126,9 +126,10 @@ def sweep_table(jobs: pd.DataFrame) -> pd.DataFrame:
     if frame.empty:
         return frame
     best = frame["mean"].idxmin()
-    cells = {(r.conv_wd, r.basic_wd): (f"**{r['mean']:.3g} ± {r['std']:.2g}**" if i == best else
-                                       f"{r['mean']:.3g} ± {r['std']:.2g}") if r.n > 1 else f"{r['mean']:.3g}"
-             for i, r in frame.iterrows()}
+    cells = {}
+    for i, r in frame.iterrows():
+        v = f"{r['mean']:.3g} ± {r['std']:.2g}" if r.n > 1 else f"{r['mean']:.3g}"
+        cells[(r.conv_wd, r.basic_wd)] = f"**{v}**" if i == best else v
     cols = sorted(frame.basic_wd.unique())
     rows = [{"conv_wd / basic_wd": f"{cw:g}", **{f"{bw:g}": cells.get((cw, bw), "-") for bw in cols},
              "seeds": str(int(frame[frame.conv_wd == cw].n.max()))} for cw in sorted(frame.conv_wd.unique())]
