@@ -35,7 +35,7 @@ def test_max_jobs_and_until_empty(jq):
 
     # an idle worker (no --until-empty) waits for work until told to stop
     idle = jq.start()
-    wait_for(lambda: len(jq.rows("SELECT id FROM workers")) >= 5, 20, "the idle worker to register")
+    wait_for(lambda: len(jq.rows("SELECT id FROM slots")) >= 5, 20, "the idle worker to register")
     assert idle.alive()
     idle.signal(signal.SIGTERM)
     assert idle.wait(10) == 0, idle.output()
