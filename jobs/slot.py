@@ -90,6 +90,8 @@ class Slot:
                  progress: bool | None = None, index: int = 0, flush_s: float = 2.0,
                  threads: int | None = None):
         self.eng = engine(url)
+        self.db_file = _sqlite_file(self.eng)  # what this slot holds open, taken at once after opening it
+        self.db_identity = _identity(self.db_file)
         # Results depend on the intra-op thread count: pin it, and record it with every job.
         self.threads = provenance.pin_threads(threads or provenance.default_threads())
         self.record = provenance.record(_local_device(device), self.threads)
@@ -111,8 +113,6 @@ class Slot:
         self.progress = self.term.isatty() if progress is None else progress
         self.jobs_done = 0
         self.next_claim: queue.Claim | None = None  # claimed together with the last job's finish
-        self.db_file = _sqlite_file(self.eng)
-        self.db_identity = _identity(self.db_file)
         self.db_lost: str | None = None
         self.backoff = 0.0
         self.beat = _Heartbeat(self)
@@ -122,7 +122,8 @@ class Slot:
         path: deleted, or replaced. Writing on would put every result into an unlinked file."""
         if self.db_file is None or self.db_lost:
             return bool(self.db_lost)
-        if _identity(self.db_file) != self.db_identity:
+        # (an identity of None: the file was already gone when this slot looked, just after opening it)
+        if self.db_identity is None or _identity(self.db_file) != self.db_identity:
             self.db_lost = (f"the database file {self.db_file} was deleted or replaced under this worker; "
                             "it stops claiming jobs")
             self.say(f"error: {self.db_lost}")

@@ -54,8 +54,8 @@ def test_shipped_jobs_keep_their_identity():
     ref = Path(__file__).resolve().parents[1] / "results" / "reference.db"
     with read(engine(f"sqlite:///{ref}", readers_ok=True)) as conn:
         rows = conn.execute(sa.select(jobs.c.id, jobs.c.grid, jobs.c.experiment, jobs.c.config,
-                                      jobs.c.config_hash)).all()
+                                      jobs.c.config_hash, jobs.c.needs)).all()
     assert len(rows) > 50
-    for r in rows:
-        cfg = get(r.experiment).validate(r.config)
+    for r in rows:  # as jobs.submit validates: parameters filled from needs are pending
+        cfg = get(r.experiment).validate(r.config, pending=list(r.needs or {}))
         assert JobSpec(r.grid, r.experiment, cfg).config_hash == r.config_hash, (r.grid, r.id)
