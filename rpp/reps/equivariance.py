@@ -15,6 +15,11 @@ def _rms(t: torch.Tensor) -> torch.Tensor:
     return t.pow(2).mean().sqrt()
 
 
+def _rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
+    """The original RPP code's ``rel_err``: rms(a - b) / (rms(a) + rms(b))."""
+    return float(_rms(a - b) / (_rms(a) + _rms(b)).clamp_min(torch.finfo(a.dtype).tiny))
+
+
 def _bind(rep: Any, group: Group | None) -> Any:
     if group is not None and not rep.is_bound:
         return rep(group)
@@ -67,19 +72,12 @@ def equivariance_error(f: Callable[[torch.Tensor], torch.Tensor] | torch.Tensor,
         W = f.reshape(n_out, n_in, -1).permute(2, 0, 1)  # (r, out, in)
         rin = rep_in.rho(gs).to(device=W.device, dtype=W.dtype)
         rout = rep_out.rho(gs).to(device=W.device, dtype=W.dtype)
-        errs = []
-        for ri, ro in zip(rin, rout):
-            a, b = W @ ri, ro @ W
-            errs.append(float(_rms(a - b) / (_rms(a) + _rms(b)).clamp_min(torch.finfo(W.dtype).tiny)))
+        errs = [_rel_err(W @ ri, ro @ W) for ri, ro in zip(rin, rout)]
         return sum(errs) / len(errs)
     if x is None:
         raise ValueError("equivariance_error of a callable needs inputs x")
     rin = rep_in.rho(gs).to(device=x.device, dtype=x.dtype)
     rout = rep_out.rho(gs).to(device=x.device, dtype=x.dtype)
     y = f(x).reshape(x.shape[0], -1)
-    errs = []
-    for ri, ro in zip(rin, rout):
-        y1 = f(x @ ri.T).reshape(x.shape[0], -1)
-        y2 = y @ ro.T
-        errs.append(float(_rms(y1 - y2) / (_rms(y1) + _rms(y2)).clamp_min(torch.finfo(x.dtype).tiny)))
+    errs = [_rel_err(f(x @ ri.T).reshape(x.shape[0], -1), y @ ro.T) for ri, ro in zip(rin, rout)]
     return sum(errs) / len(errs)
