@@ -3,7 +3,9 @@
 Writes, for every ``mujoco_transition`` grid in the database (or the ``--grid`` ones):
 
   transition_table.md / .csv   per env and model (MLP, RPP verified, RPP paper): held-out rollout error
-                               at horizons 10 and 100 (mean ± std over seeds), seconds per epoch, seeds
+                               at horizons 10 and 100 (mean ± std over seeds), the median over held-out
+                               trajectories at 100 and the diverged fraction (runs that log them),
+                               seconds per epoch, seeds
   transition_rollout.png / .pdf   rollout error against horizon per env, log y, mean ± std over seeds
 
 Examples:
@@ -51,13 +53,16 @@ def table(jobs: pd.DataFrame, at: tuple[int, ...] = (10, 100)) -> pd.DataFrame:
             row = {"env": env, "model": label}
             for h in hs:
                 row[f"error at {h} steps"] = spread(a[f"summary.rollout_err_h{h}"], 3, bounds=False)
+            med = f"summary.rollout_median_h{hs[-1]}"
+            if med in a and a[med].notna().any():  # runs before the median have no column
+                row[f"median at {hs[-1]} steps"] = spread(a[med], 3, bounds=False)
             div = f"summary.rollout_diverged_h{hs[-1]}"
             if div in a and a[div].notna().any():  # runs before the divergence count have no column
                 row[f"diverged by {hs[-1]} steps"] = f"{a[div].mean():.0%}"
             row["s / epoch"] = f"{a['summary.epoch_s'].mean():.3g}"
             row["seeds"] = str(a.seed.nunique())
             rows.append(row)
-    df = pd.DataFrame(rows).fillna("-")  # a diverged count only for runs made since it is logged
+    df = pd.DataFrame(rows).fillna("-")  # a median and diverged count only for runs made since they are logged
     first = [c for c in df.columns if c not in ("s / epoch", "seeds")]
     return df[first + [c for c in ("s / epoch", "seeds") if c in df]]
 

@@ -101,7 +101,7 @@ def test_transition_cli_and_notebook(transition_db, monkeypatch):
                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=180)
     assert out.returncode == 0, out.stderr
     table = (tmp / "tr" / "transition_table.md").read_text().splitlines()
-    assert table[0] == "| env | model | error at 10 steps | diverged by 10 steps | s / epoch | seeds |"
+    assert table[0] == "| env | model | error at 10 steps | median at 10 steps | diverged by 10 steps | s / epoch | seeds |"
     assert [r.split(" | ")[1] for r in table[2:]] == ["MLP", "RPP (verified reps)"]
     for suffix in ("png", "pdf"):
         assert (tmp / "tr" / f"transition_rollout.{suffix}").stat().st_size > 5000

@@ -126,3 +126,7 @@ def test_a_diverged_rollout_counts_as_a_large_error_not_nan():
     assert m["rollout_err_h1"] == pytest.approx(0.25) and m["rollout_diverged_h1"] == 0
     assert m["rollout_err_h5"] == pytest.approx((DIVERGED + 1) / 4) and m["rollout_diverged_h5"] == 0.25
     assert m["rollout_err_h10"] == pytest.approx((2 * DIVERGED + 1) / 4) and m["rollout_diverged_h10"] == 0.5
+    # the median over the 4 trajectories' errors: (0, 0, 0, 1) at step 1, (0, 0, 1, DIVERGED) at 5,
+    # (0, 1, DIVERGED, DIVERGED) once two have diverged
+    assert m["rollout_median_h1"] == pytest.approx(0.0) and m["rollout_median_h5"] == pytest.approx(0.5)
+    assert m["rollout_median_h10"] == pytest.approx((1 + DIVERGED) / 2)

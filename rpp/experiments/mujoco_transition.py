@@ -16,7 +16,8 @@ absolute error of the ``chunk_len``-step rollout from each chunk's first state u
 the features, averaged over the held-out trajectories) at each horizon in ``horizons`` and each RPP
 layer's free fraction. A rollout that diverges (its error non-finite or above ``DIVERGED`` = 1e6 in
 feature units) counts with error 1e6 rather than NaN, and ``rollout_diverged_h{H}`` logs the fraction of
-held-out trajectories that did so by horizon H. A model whose bilinear layers make it grow faster than
+held-out trajectories that did so by horizon H; ``rollout_median_h{H}`` is the median over the held-out
+trajectories, which such an outlier does not move. A model whose bilinear layers make it grow faster than
 linearly can blow up inside a training rollout (an RPP on Swimmer reached states of 1e22 within 10
 steps at epoch 36 and its loss became NaN); ``clip_states: c`` clamps the training rollouts' states to
 ``c`` times the largest |feature| seen in training (a no-op for a model that stays in range).
@@ -104,12 +105,15 @@ DIVERGED = 1e6
 
 def rollout_metrics(pred, target, horizons, scale: float = 1.0) -> dict[str, float]:
     """``rollout_err_h{H}`` (mean over trajectories of the mean absolute feature error at step H, a
-    diverged trajectory counting :data:`DIVERGED`) and ``rollout_diverged_h{H}`` (the diverged fraction)
+    diverged trajectory counting :data:`DIVERGED`), ``rollout_median_h{H}`` (the median over trajectories:
+    one diverged trajectory of 50 does not move it) and ``rollout_diverged_h{H}`` (the diverged fraction)
     from predicted and true states ``(trajectories, T + 1, d)``."""
     err = (pred - target).abs().mean(-1) * scale  # (trajectory, step)
     diverged = ~(err <= DIVERGED)  # NaN and inf included
-    err = err.masked_fill(diverged, DIVERGED).mean(0)
-    out = {f"rollout_err_h{h}": float(err[h]) for h in horizons}
+    err = err.masked_fill(diverged, DIVERGED)
+    mean, median = err.mean(0), err.double().quantile(0.5, dim=0)
+    out = {f"rollout_err_h{h}": float(mean[h]) for h in horizons}
+    out.update({f"rollout_median_h{h}": float(median[h]) for h in horizons})
     out.update({f"rollout_diverged_h{h}": float(diverged[:, h].float().mean()) for h in horizons})
     return out
 
