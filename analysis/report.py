@@ -41,6 +41,7 @@ class Table:
     grids: tuple[str, ...]
     build: Callable[[dict[str, pd.DataFrame]], pd.DataFrame]
     doc: str
+    metric_keys: tuple[str, ...] = ()  # also pass each grid's metrics of these keys, as frames["GRID.metrics"]
 
 
 def _inertia(j):
@@ -87,9 +88,10 @@ TABLES: dict[str, Table] = {
 }
 
 
-def register(name: str, grids: tuple[str, ...], build, doc: str) -> None:
-    """Add a README table (experiment analysis modules call this)."""
-    TABLES[name] = Table(grids, build, doc)
+def register(name: str, grids: tuple[str, ...], build, doc: str, metric_keys: tuple[str, ...] = ()) -> None:
+    """Add a README table (experiment analysis modules call this); ``metric_keys``: the logged series
+    ``build`` reads, as ``frames["GRID.metrics"]`` (long form, ``jobs.results.metrics``)."""
+    TABLES[name] = Table(grids, build, doc, tuple(metric_keys))
 
 
 def _load_rl_tables() -> None:
@@ -111,6 +113,8 @@ def compute(name: str, db: str | None) -> str:
             raise SystemExit(f"analysis.report: error: table {name!r} needs finished jobs of grid {g!r}, "
                              f"which {db or 'the database'} lacks")
         frames[g] = df
+        if t.metric_keys:
+            frames[f"{g}.metrics"] = results.metrics(db, g, keys=list(t.metric_keys))
     return markdown(t.build(frames))
 
 

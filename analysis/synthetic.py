@@ -4,7 +4,8 @@ The windy double spring pendulum under both protocols (``rpp.experiments.windy_p
 (grid ``windy_pendulum``: fresh exact data per seed, a test set) and the original code's (grid
 ``windy_pendulum_original``: its pooled data, its models, its *val* split); the prior-variance sweeps
 (grids ``prior_var_windy_pendulum``, ``prior_var_modified_inertia``) and RPP's equivariance over
-training (grids ``inertia``, ``windy_pendulum``), each where its grid has finished jobs. Writes:
+training (grids ``equivariance_learned`` -- else ``inertia`` -- and ``windy_pendulum``), each where its grid
+has finished jobs. Writes:
 
   windy_pendulum_table.md / .csv   rollout MSE per protocol x model (Markdown: mean ± std [min, max]
                                    and seeds; CSV: numeric mean, std, n), beside the original's numbers
@@ -13,6 +14,7 @@ training (grids ``inertia``, ``windy_pendulum``), each where its grid has finish
   prior_var_*.png / .pdf / .csv    heat map of the error over (equivariant x free) prior variance, and
                                    the error against the free path's prior with MLP / EMLP as lines
   equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
+  equivariance_learned.md / .csv   the error after 6, 16, 31 epochs per task, beside the original's
 
 Examples:
   python -m analysis.synthetic --out figures/
@@ -134,10 +136,44 @@ def ablation_figure(frame: pd.DataFrame, refs: dict[str, float], title: str, yla
                               line_label="RPP, equivariant var")
 
 
-# equivariance learned (section 5.3): RPP's equivariance error over training, per task
-EQUIV_TASKS = [("inertia", {"dataset": "inertia"}, "inertia (exact O(3))"),
-               ("inertia", {"dataset": "modified_inertia"}, "modified inertia (O(2) left)"),
+# equivariance learned (section 5.3): RPP's equivariance error over training, per task; the inertia
+# tasks from grid equivariance_learned (the original's protocol), else from grid inertia
+EQUIV_TASKS = [("equivariance_learned", {"dataset": "inertia"}, "inertia (exact O(3))"),
+               ("equivariance_learned", {"dataset": "modified_inertia"}, "modified inertia (O(2) left)"),
+               ("inertia", {"dataset": "inertia"}, "inertia (exact O(3)), grid inertia"),
+               ("inertia", {"dataset": "modified_inertia"}, "modified inertia (O(2) left), grid inertia"),
                ("windy_pendulum", {}, "windy pendulum (O(2) about z broken)")]
+EQUIV_KEYS = ["equivariance_error_scaled", "equivariance_error"]
+# The original's numbers (Ensembles/plotter.ipynb: the scale-adjusted error at its epoch index 30, i.e.
+# after 31 epochs, mean of 10 trials; ../shared/notes/anchors.md)
+EQUIV_PAPER = {"inertia": 0.073, "modified_inertia": 0.121}
+EQUIV_EPOCHS = (5, 15, 30)  # the original's epoch indices (its log after epoch e's training: e + 1 epochs)
+
+
+def equivariance_table(frames: dict[str, pd.DataFrame], grid: str = "equivariance_learned") -> pd.DataFrame:
+    """Per task: RPP's scale-adjusted equivariance error (the original's measure) after 6, 16, 31 epochs
+    (its epoch indices 5, 15, 30), mean ± std over seeds, beside the original's value, and
+    ``rpp.nn.equivariance_error`` after 31 epochs."""
+    jobs, m = frames[grid], frames[f"{grid}.metrics"]
+    done = jobs[(jobs.status == "done") & (jobs.model == "rpp")]
+    m = m[m.job_id.isin(done.job_id)]
+    rows = []
+    for dataset, label in (("inertia", "inertia (exact O(3))"), ("modified_inertia", "modified inertia (O(2) left)")):
+        d = done[done.dataset == dataset]
+        if d.empty:
+            continue
+        spe = -(-int(d.n_train.iloc[0]) // min(int(d.batch_size.iloc[0]), int(d.n_train.iloc[0])))
+        md = m[m.job_id.isin(d.job_id)]
+        at = lambda key, e: md[(md.key == key) & (md.step == (e + 1) * spe - 1)].value  # noqa: E731
+        row = {"task": label}
+        for e in EQUIV_EPOCHS:
+            row[f"after {e + 1} epochs"] = spread(at("equivariance_error_scaled", e), 3, bounds=False)
+        row["original (after 31)"] = f"{EQUIV_PAPER[dataset]:.3g}"
+        row["rpp.nn measure (after 31)"] = spread(at("equivariance_error", EQUIV_EPOCHS[-1]), 3, bounds=False)
+        row["test MSE (end)"] = spread(d["summary.test_mse"], 3, bounds=False)
+        row["seeds"] = str(d.seed.nunique())
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Path]:
@@ -146,9 +182,10 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
     from .frames import curves
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    learned = metrics.get("equivariance_learned") is not None and not metrics["equivariance_learned"].empty
     for k, (grid, match, label) in enumerate(EQUIV_TASKS):
         m = metrics.get(grid)
-        if m is None or m.empty:
+        if m is None or m.empty or (grid == "inertia" and learned):  # the original's protocol is there: draw it
             continue
         m = m[(m.model == "rpp") & (m.status == "done")]
         for col, v in match.items():
@@ -157,9 +194,11 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
             continue
         first = m.iloc[0]
         spe = -(-int(first.n_train) // min(int(first.batch_size), int(first.n_train)))  # steps per epoch
-        c = curves(m, "equivariance_error", [])
-        if c.empty:  # runs from before the error was logged during training
+        key = next((k2 for k2 in EQUIV_KEYS if (m.key == k2).any()), None)
+        if key is None:  # runs from before the error was logged during training
             continue
+        c = curves(m, key, [])
+        label = f"{label}{' (scale-adjusted)' if key == 'equivariance_error_scaled' else ''}"
         n = int(c.n.max())
         epoch = (c.step + 1) / spe  # logged at an epoch's last step
         a.plot(epoch, c["mean"], color=f"C{k}", label=f"{label} ({n} seed{'s' if n > 1 else ''})")
@@ -207,10 +246,17 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
         written.append(out / f"{grid}.csv")
         written += ablation_figure(frame, refs, grid.removeprefix("prior_var_").replace("_", " "),
                                    key.replace("_", " "), out / grid)
-    metrics = {g: results.metrics(db, g, keys=["equivariance_error"] + [f"free_fraction_L{i}" for i in range(8)])
+    metrics = {g: results.metrics(db, g, keys=EQUIV_KEYS + [f"free_fraction_L{i}" for i in range(8)])
                for g in dict.fromkeys(g for g, _, _ in EQUIV_TASKS)}
     if any(not m.empty for m in metrics.values()):
         written += equivariance_figure(metrics, out / "equivariance_learned")
+    learned = results.jobs(db, "equivariance_learned")
+    if not _done(learned).empty:
+        t = equivariance_table({"equivariance_learned": learned,
+                                "equivariance_learned.metrics": metrics["equivariance_learned"]})
+        (out / "equivariance_learned.md").write_text(markdown(t))
+        t.to_csv(out / "equivariance_learned.csv", index=False)
+        written += [out / "equivariance_learned.md", out / "equivariance_learned.csv"]
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")
     return written
 
@@ -220,6 +266,9 @@ def _register() -> None:
 
     register("windy_pendulum_protocols", ("windy_pendulum", "windy_pendulum_original"), windy_table,
              "windy pendulum: our protocol vs the original code's, beside its table")
+    register("equivariance_learned", ("equivariance_learned",), equivariance_table,
+             "RPP's learned equivariance error on inertia vs modified inertia, beside the original's",
+             metric_keys=tuple(EQUIV_KEYS))
 
 
 _register()

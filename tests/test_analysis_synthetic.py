@@ -27,6 +27,9 @@ def windy_db(tmp_path_factory):
     run_grids(url, tmp / "runs", (ROOT / "grids/paper/windy_pendulum.yaml", ["seeds=[0,1]", *TINY]),
               (ROOT / "grids/paper/windy_pendulum_original.yaml", ["seeds=[0]", "grid.model=[mlp,rpp]", *TINY]),
               (ROOT / "grids/paper/inertia.yaml", ["seeds=[0]", *small]),
+              (ROOT / "grids/paper/equivariance_learned.yaml",
+               ["seeds=[0,1]", "config.epochs=31", "config.ch=16", "config.num_layers=1", "config.n_train=64",
+                "config.n_test=64", "config.batch_size=32", "config.checkpoint_every=0"]),
               (ROOT / "grids/paper/prior_var_modified_inertia.yaml",
                ["seeds=[0]", "grid.equiv_prior_var=[0.5,5.0]", "grid.basic_prior_var=[0.5,5.0]", *small]),
               timeout=900)
@@ -61,6 +64,13 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
     heat = pd.read_csv(tmp / "figs" / "prior_var_modified_inertia.csv")
     assert len(heat) == 4 and set(heat.equiv_prior_var) == {0.5, 5.0} and (heat.n == 1).all()
     assert not (tmp / "figs" / "prior_var_windy_pendulum.png").exists()  # no runs of that grid
+    learned = (tmp / "figs" / "equivariance_learned.md").read_text().splitlines()
+    assert learned[0] == ("| task | after 6 epochs | after 16 epochs | after 31 epochs | original (after 31) "
+                          "| rpp.nn measure (after 31) | test MSE (end) | seeds |")
+    assert [r.split(" | ")[0].lstrip("| ") for r in learned[2:]] == ["inertia (exact O(3))",
+                                                                    "modified inertia (O(2) left)"]
+    assert all("±" in r and r.endswith("| 2 |") for r in learned[2:])  # two seeds: a spread at every epoch
+    assert "| 0.073 |" in learned[2] and "| 0.121 |" in learned[3]
 
 
 def test_readme_table_is_registered(windy_db):
@@ -70,6 +80,9 @@ def test_readme_table_is_registered(windy_db):
     assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original")
     md = report.compute("windy_pendulum_protocols", windy_db[0])
     assert "original code's table" in md and "0.000936" in md
+    assert report.TABLES["equivariance_learned"].metric_keys == ("equivariance_error_scaled", "equivariance_error")
+    md = report.compute("equivariance_learned", windy_db[0]).splitlines()
+    assert len(md) == 4 and "| 0.121 |" in md[3]
 
 
 def test_synthetic_notebook_executes(windy_db, monkeypatch):

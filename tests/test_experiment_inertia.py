@@ -1,6 +1,7 @@
 """The inertia experiment: its data have the symmetry they claim, and a resumed run equals an uninterrupted one."""
 from __future__ import annotations
 
+import pytest
 import torch
 
 from rpp.experiments import PrintLogger, get
@@ -80,6 +81,29 @@ def test_models_learn_and_report_equivariance(tmp_path):
         assert torch.isfinite(torch.tensor(out[model]["test_mse"]))
     assert out["emlp"]["equivariance_error"] < 1e-4 < out["mlp"]["equivariance_error"]
     assert out["rpp"]["equivariance_error"] > out["emlp"]["equivariance_error"]
+    assert out["emlp"]["equivariance_error_scaled"] < 1e-4 < out["mlp"]["equivariance_error_scaled"]
+    assert out["rpp"]["equivariance_error_scaled"] > out["emlp"]["equivariance_error_scaled"]
+
+
+def test_scale_adjusted_error_is_the_originals_formula():
+    """One g per input and ``mean|g - I|`` in the denominator: 0 for an equivariant map, and for the
+    constant map f(x) = c exactly rms(c - g c) / (rms(c) + rms(g c) + mean|g - I|) in one batch."""
+    from rpp.experiments.inertia import scale_adjusted_equivariance_error
+    from rpp.groups import O
+    from rpp.reps import V
+
+    G = O(3)
+    rep = V(G)
+    x = torch.randn(7, 3, dtype=torch.float64)
+    gen = lambda: torch.Generator().manual_seed(3)  # noqa: E731
+    assert scale_adjusted_equivariance_error(lambda z: 2 * z, rep, rep, G, x, gen()) < 1e-12
+    c = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+    err = scale_adjusted_equivariance_error(lambda z: c.expand(len(z), 3), rep, rep, G, x, gen())
+    gs = G.samples(7, generator=gen())
+    gc = gs @ c
+    rms = lambda t: float(t.pow(2).mean().sqrt())  # noqa: E731
+    want = rms(c - gc) / (rms(c.expand(7, 3)) + rms(gc) + float((gs - torch.eye(3, dtype=gs.dtype)).abs().mean()))
+    assert err == pytest.approx(want, rel=1e-12) and err > 0.05
 
 
 def test_equivariance_is_logged_as_it_trains(tmp_path):
@@ -100,6 +124,6 @@ def test_equivariance_is_logged_as_it_trains(tmp_path):
     evals = [s for s in seen if "test_mse" in s]
     assert len(evals) == 2
     for s in evals:
-        assert 0 <= s["equivariance_error"] < 1
+        assert 0 <= s["equivariance_error"] < 1 and 0 <= s["equivariance_error_scaled"] < 1
         fr = [s[f"free_fraction_L{i}"] for i in range(3)]  # two blocks and the head
         assert all(0 <= f < 0.1 for f in fr), fr
