@@ -103,3 +103,20 @@ def markdown(df: pd.DataFrame) -> str:
     lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
     lines += ["| " + " | ".join(map(str, r)) + " |" for r in df.itertuples(index=False)]
     return "\n".join(lines) + "\n"
+
+
+def sweep_grid(frame: pd.DataFrame, rows: str, cols: str, corner: str) -> pd.DataFrame:
+    """A two-parameter sweep as a Markdown-ready grid: ``rows`` x ``cols`` values, each cell the mean ±
+    std over seeds (the lowest mean in bold), and the seeds per row. ``frame``: the two columns and
+    ``mean``, ``std``, ``n`` (one row per cell)."""
+    if frame.empty:
+        return frame
+    best = frame["mean"].idxmin()
+    cells = {}
+    for i, r in frame.iterrows():
+        v = f"{r['mean']:.3g} ± {r['std']:.2g}" if r.n > 1 else f"{r['mean']:.3g}"
+        cells[(r[rows], r[cols])] = f"**{v}**" if i == best else v
+    cs = sorted(frame[cols].unique())
+    return pd.DataFrame([{corner: f"{rv:g}", **{f"{cv:g}": cells.get((rv, cv), "-") for cv in cs},
+                          "seeds": str(int(frame[frame[rows] == rv].n.max()))} for rv in sorted(frame[rows].unique())])
+

@@ -28,7 +28,7 @@ from jobs import results
 from jobs.cli import run
 
 from .figures import prior_sweep_figure, save_figure
-from .frames import markdown, spread
+from .frames import markdown, spread, sweep_grid
 
 MODELS = [("conv", "conv"), ("mlp", "MLP"), ("rpp", "RPP (conv + FC)")]
 
@@ -122,18 +122,7 @@ def sweep_frame(jobs: pd.DataFrame) -> pd.DataFrame:
 def sweep_table(jobs: pd.DataFrame) -> pd.DataFrame:
     """A prior sweep as a Markdown-ready grid: conv path decay (rows) x fully connected path decay
     (columns), RPP's mean ± std test RMSE over seeds in each cell (the lowest in bold)."""
-    frame = sweep_frame(jobs)
-    if frame.empty:
-        return frame
-    best = frame["mean"].idxmin()
-    cells = {}
-    for i, r in frame.iterrows():
-        v = f"{r['mean']:.3g} ± {r['std']:.2g}" if r.n > 1 else f"{r['mean']:.3g}"
-        cells[(r.conv_wd, r.basic_wd)] = f"**{v}**" if i == best else v
-    cols = sorted(frame.basic_wd.unique())
-    rows = [{"conv_wd / basic_wd": f"{cw:g}", **{f"{bw:g}": cells.get((cw, bw), "-") for bw in cols},
-             "seeds": str(int(frame[frame.conv_wd == cw].n.max()))} for cw in sorted(frame.conv_wd.unique())]
-    return pd.DataFrame(rows)
+    return sweep_grid(sweep_frame(jobs), "conv_wd", "basic_wd", "conv_wd / basic_wd")
 
 
 def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:

@@ -15,6 +15,8 @@ has finished jobs. Writes:
                                    the error against the free path's prior with MLP / EMLP as lines
   equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
   equivariance_learned.md / .csv   the error after 6, 16, 31 epochs per task, beside the original's
+  symmetry.png / .pdf, symmetry_*.csv   Figure 2a: each model's error with an exact and a misspecified
+                                   group (grids ``symmetry_inertia``, ``symmetry_pendulum``), every seed
 
 Examples:
   python -m analysis.synthetic --out figures/
@@ -33,7 +35,7 @@ from jobs import results
 from jobs.cli import run
 
 from .figures import prior_sweep_figure, save_figure
-from .frames import markdown, spread
+from .frames import markdown, spread, sweep_grid
 
 MODELS = ["mlp", "emlp", "rpp"]
 LABELS = {"mlp": "MLP", "emlp": "EMLP", "rpp": "RPP-EMLP"}
@@ -134,6 +136,62 @@ def ablation_figure(frame: pd.DataFrame, refs: dict[str, float], title: str, yla
     return prior_sweep_figure(frame, refs, title, ylabel, path, rows=("equiv_prior_var", "equivariant prior variance"),
                               cols=("basic_prior_var", "free-path prior variance (basic_prior_var)"),
                               line_label="RPP, equivariant var")
+
+
+def ablation_table(jobs: pd.DataFrame, key: str = "test_mse") -> pd.DataFrame:
+    """A prior-variance sweep as a grid: equivariant (rows) x free (columns) prior variance, RPP's mean ±
+    std of summary ``key`` over seeds (the lowest in bold)."""
+    return sweep_grid(ablation_frame(jobs, key), "equiv_prior_var", "basic_prior_var", "equiv / basic prior var")
+
+
+# exact and misspecified symmetry (Figure 2a): grid, the task, the summary key, and each group's role
+SYMMETRY = {"symmetry_inertia": ("inertia", "test_mse", {"O3": "exact: O(3)", "SL3": "misspecified: SL(3)"}),
+            "symmetry_pendulum": ("double spring pendulum", "test_mse",
+                                  {"O2eR3": "exact: O(2) about z", "SO3": "misspecified: SO(3)"})}
+
+
+def symmetry_table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """Per model group (exact, misspecified): each model's error 'mean ± std [min, max]' over seeds
+    (the lowest mean in bold), RPP's equivariance error under the data's symmetry, the seeds."""
+    done = _done(jobs)
+    task, key, roles = SYMMETRY[done.grid.iloc[0]]
+    rows = []
+    for group, role in roles.items():
+        d = done[done.group == group]
+        if d.empty:
+            continue
+        means = {m: d.loc[d.model == m, f"summary.{key}"].mean() for m in MODELS}
+        best = min((m for m in MODELS if pd.notna(means[m])), key=means.get)
+        row = {"task": task, "model group": role}
+        for m in MODELS:
+            v = spread(d.loc[d.model == m, f"summary.{key}"], 3)
+            row[LABELS[m]] = f"**{v}**" if m == best else v
+        row["RPP equivariance error"] = spread(d.loc[d.model == "rpp", "summary.equivariance_error"], 2, bounds=False)
+        row["seeds"] = " / ".join(str(d.loc[d.model == m, "seed"].nunique()) for m in MODELS)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def symmetry_figure(grids: dict[str, pd.DataFrame], path: Path) -> list[Path]:
+    """Figure 2a: one panel per (task, model group), every seed's error per model over a box; log y."""
+    panels = [(g, group, role) for g, j in grids.items() for group, role in SYMMETRY[g][2].items()
+              if not _done(j).empty and (_done(j).group == group).any()]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.8), squeeze=False,
+                             constrained_layout=True)
+    for ax, (g, group, role) in zip(axes[0], panels):
+        task, key, _ = SYMMETRY[g]
+        d = _done(grids[g])
+        d = d[d.group == group]
+        for i, m in enumerate(MODELS):
+            v = d.loc[d.model == m, f"summary.{key}"].dropna()
+            if v.empty:
+                continue
+            ax.boxplot([v], positions=[i], widths=0.6, showfliers=False)
+            ax.scatter([i] * len(v), v, s=12, color=f"C{i}", zorder=3)
+        ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",
+               ylabel=f"test {key.removeprefix('test_').upper()}", title=f"{task}\n{role}")
+        ax.grid(alpha=0.3, axis="y")
+    return save_figure(fig, path)
 
 
 # equivariance learned (section 5.3): RPP's equivariance error over training, per task; the inertia
@@ -246,6 +304,13 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
         written.append(out / f"{grid}.csv")
         written += ablation_figure(frame, refs, grid.removeprefix("prior_var_").replace("_", " "),
                                    key.replace("_", " "), out / grid)
+    sym = {g: results.jobs(db, g) for g in SYMMETRY}
+    sym = {g: j for g, j in sym.items() if not _done(j).empty}
+    if sym:
+        for g, j in sym.items():
+            symmetry_table(j).to_csv(out / f"{g}.csv", index=False)
+            written.append(out / f"{g}.csv")
+        written += symmetry_figure(sym, out / "symmetry")
     metrics = {g: results.metrics(db, g, keys=EQUIV_KEYS + [f"free_fraction_L{i}" for i in range(8)])
                for g in dict.fromkeys(g for g, _, _ in EQUIV_TASKS)}
     if any(not m.empty for m in metrics.values()):
@@ -266,6 +331,12 @@ def _register() -> None:
 
     register("windy_pendulum_protocols", ("windy_pendulum", "windy_pendulum_original"), windy_table,
              "windy pendulum: our protocol vs the original code's, beside its table")
+    for g in SYMMETRY:
+        register(g, (g,), lambda j, g=g: symmetry_table(j[g]),
+                 f"Figure 2a, {SYMMETRY[g][0]}: MLP / EMLP / RPP with an exact and a misspecified group")
+    register("prior_var_modified_inertia", ("prior_var_modified_inertia",),
+             lambda j: ablation_table(j["prior_var_modified_inertia"]),
+             "Figure 2b, modified inertia: RPP's test MSE over the two prior variances")
     register("equivariance_learned", ("equivariance_learned",), equivariance_table,
              "RPP's learned equivariance error on inertia vs modified inertia, beside the original's",
              metric_keys=tuple(EQUIV_KEYS))

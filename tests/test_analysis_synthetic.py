@@ -30,6 +30,7 @@ def windy_db(tmp_path_factory):
               (ROOT / "grids/paper/equivariance_learned.yaml",
                ["seeds=[0,1]", "config.epochs=31", "config.ch=16", "config.num_layers=1", "config.n_train=64",
                 "config.n_test=64", "config.batch_size=32", "config.checkpoint_every=0"]),
+              (ROOT / "grids/paper/symmetry_inertia.yaml", ["seeds=[0,1]", *small]),
               (ROOT / "grids/paper/prior_var_modified_inertia.yaml",
                ["seeds=[0]", "grid.equiv_prior_var=[0.5,5.0]", "grid.basic_prior_var=[0.5,5.0]", *small]),
               timeout=900)
@@ -64,6 +65,11 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
     heat = pd.read_csv(tmp / "figs" / "prior_var_modified_inertia.csv")
     assert len(heat) == 4 and set(heat.equiv_prior_var) == {0.5, 5.0} and (heat.n == 1).all()
     assert not (tmp / "figs" / "prior_var_windy_pendulum.png").exists()  # no runs of that grid
+    for suffix in ("png", "pdf"):
+        assert (tmp / "figs" / f"symmetry.{suffix}").stat().st_size > 5000
+    sym = pd.read_csv(tmp / "figs" / "symmetry_inertia.csv")
+    assert list(sym["model group"]) == ["exact: O(3)", "misspecified: SL(3)"] and (sym.seeds == "2 / 2 / 2").all()
+    assert not (tmp / "figs" / "symmetry_pendulum.csv").exists()
     learned = (tmp / "figs" / "equivariance_learned.md").read_text().splitlines()
     assert learned[0] == ("| task | after 6 epochs | after 16 epochs | after 31 epochs | original (after 31) "
                           "| rpp.nn measure (after 31) | test MSE (end) | seeds |")
@@ -80,6 +86,14 @@ def test_readme_table_is_registered(windy_db):
     assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original")
     md = report.compute("windy_pendulum_protocols", windy_db[0])
     assert "original code's table" in md and "0.000936" in md
+    md = report.compute("symmetry_inertia", windy_db[0]).splitlines()
+    assert md[0] == "| task | model group | MLP | EMLP | RPP-EMLP | RPP equivariance error | seeds |"
+    assert len(md) == 4 and all(r.count("**") == 2 for r in md[2:])  # one lowest mean per row, in bold
+    md = report.compute("prior_var_modified_inertia", windy_db[0]).splitlines()
+    assert md[0] == "| equiv / basic prior var | 0.5 | 5 | seeds |" and len(md) == 4
+    assert sum(r.count("**") for r in md) == 2
+    with pytest.raises(SystemExit, match="symmetry_pendulum"):
+        report.compute("symmetry_pendulum", windy_db[0])
     assert report.TABLES["equivariance_learned"].metric_keys == ("equivariance_error_scaled", "equivariance_error")
     md = report.compute("equivariance_learned", windy_db[0]).splitlines()
     assert len(md) == 4 and "| 0.121 |" in md[3]
