@@ -15,7 +15,7 @@ has finished jobs. Writes:
                                    the error against the free path's prior with MLP / EMLP as lines
   equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
   equivariance_learned.md / .csv   the error after 6, 16, 31 epochs per task, beside the original's
-  symmetry.png / .pdf, symmetry_*.csv   Figure 2a: each model's error with an exact and a misspecified
+  symmetry.png / .pdf, symmetry_*.md / .csv   Figure 2a: each model's error with an exact and a misspecified
                                    group (grids ``symmetry_inertia``, ``symmetry_pendulum``), every seed
 
 Examples:
@@ -308,8 +308,10 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
     sym = {g: j for g, j in sym.items() if not _done(j).empty}
     if sym:
         for g, j in sym.items():
-            symmetry_table(j).to_csv(out / f"{g}.csv", index=False)
-            written.append(out / f"{g}.csv")
+            t = symmetry_table(j)
+            (out / f"{g}.md").write_text(markdown(t))
+            t.to_csv(out / f"{g}.csv", index=False)
+            written += [out / f"{g}.md", out / f"{g}.csv"]
         written += symmetry_figure(sym, out / "symmetry")
     metrics = {g: results.metrics(db, g, keys=EQUIV_KEYS + [f"free_fraction_L{i}" for i in range(8)])
                for g in dict.fromkeys(g for g, _, _ in EQUIV_TASKS)}

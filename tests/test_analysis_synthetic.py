@@ -103,4 +103,7 @@ def test_synthetic_notebook_executes(windy_db, monkeypatch):
     from test_analysis import NOTEBOOKS, _execute
 
     outputs = _execute(NOTEBOOKS / "synthetic.ipynb", monkeypatch, JOBS_DB=windy_db[0])
-    assert any("original code's table" in o.get("data", {}).get("text/markdown", "") for o in outputs)
+    md = [o.get("data", {}).get("text/markdown", "") for o in outputs]
+    assert any("original code's table" in t for t in md)
+    assert any(t.startswith("**equivariance learned**") and "| 0.121 |" in t for t in md)
+    assert any(t.startswith("**symmetry inertia**") for t in md)
