@@ -88,7 +88,7 @@ def test_models_learn_and_report_equivariance(tmp_path):
 def test_scale_adjusted_error_is_the_originals_formula():
     """One g per input and ``mean|g - I|`` in the denominator: 0 for an equivariant map, and for the
     constant map f(x) = c exactly rms(c - g c) / (rms(c) + rms(g c) + mean|g - I|) in one batch."""
-    from rpp.experiments.inertia import scale_adjusted_equivariance_error
+    from rpp.nn import scale_adjusted_equivariance_error
     from rpp.groups import O
     from rpp.reps import V
 

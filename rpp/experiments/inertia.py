@@ -37,32 +37,11 @@ def make_data(n: int, seed: int, modified: bool, k: int = 5):
     return X.float(), inertia.reshape(n, 9).float()
 
 
-def scale_adjusted_equivariance_error(model, rep_in, rep_out, G, x, generator, batch: int = 500) -> float:
-    """The original code's measure of learned equivariance (experiments/Ensembles/modified_inertia.py,
-    ``scale_adjusted_rel_err``): one group element per input, ``rms(f(rho_in(g) x) - rho_out(g) f(x)) /
-    (rms(f(rho_in(g) x)) + rms(rho_out(g) f(x)) + mean|g - I|)`` over each batch of ``batch`` inputs,
-    averaged over the batches. ``rpp.nn.equivariance_error`` (the same g for every input, no ``|g - I|``
-    term) is logged beside it."""
-    import torch
-
-    errs = []
-    with torch.no_grad():
-        for xb in x.split(batch):
-            gs = G.samples(len(xb), generator=generator)
-            r_in, r_out = rep_in.rho(gs).to(xb), rep_out.rho(gs).to(xb)
-            y1 = model((r_in @ xb[..., None])[..., 0])
-            y2 = (r_out @ model(xb)[..., None])[..., 0]
-            rms = lambda t: t.pow(2).mean().sqrt()  # noqa: E731
-            shift = (gs - torch.eye(gs.shape[-1], dtype=gs.dtype)).abs().mean().to(xb)
-            errs.append(float(rms(y1 - y2) / (rms(y1) + rms(y2) + shift)))
-    return sum(errs) / len(errs)
-
-
 def run(cfg: dict, log) -> dict:
     import torch
 
     from rpp.groups import SO, by_name
-    from rpp.nn import equivariance_error, free_fractions
+    from rpp.nn import equivariance_error, free_fractions, scale_adjusted_equivariance_error
     from rpp.reps import Scalar, V
 
     torch.manual_seed(cfg["seed"])
@@ -91,7 +70,8 @@ def run(cfg: dict, log) -> dict:
 
     def scaled_error() -> float:
         model.eval()
-        err = scale_adjusted_equivariance_error(model, *reps_err, G_err, Xte, torch.Generator().manual_seed(0))
+        # the original's measure (rpp.reps.equivariance: one O(3) element per test point, + mean|g - I|)
+        err = scale_adjusted_equivariance_error(model, *reps_err, G_err, Xte, generator=0)
         model.train()
         return err
 

@@ -7,7 +7,8 @@
 from .basis import HomBasis
 from .bilinear import BiLinear
 from .conv import ConvNet, RPPConv, RPPConvNet
-from .diagnostics import equivariance_error, free_fractions, layer_report, off_equivariant_fraction
+from .diagnostics import (equivariance_error, free_fractions, layer_report, off_equivariant_fraction,
+                          scale_adjusted_equivariance_error)
 from .emlp import EMLP, EMLPH, RPPEMLP, RPPEMLPH, EMLPBlock, hidden_reps
 from .gated import GatedNonlinearity, RPPGatedNonlinearity, gate_indices, gated, swish
 from .hamiltonian import hamiltonian_dynamics
@@ -18,6 +19,7 @@ from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_pen
 
 __all__ = [
     "HomBasis", "BiLinear", "ConvNet", "RPPConv", "RPPConvNet", "equivariance_error", "free_fractions", "layer_report",
+    "scale_adjusted_equivariance_error",
     "off_equivariant_fraction", "EMLP", "EMLPH", "RPPEMLP", "RPPEMLPH", "EMLPBlock", "hidden_reps",
     "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
     "EquivariantLinear", "RPPLinear", "frozen_weights", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",

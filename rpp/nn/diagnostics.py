@@ -7,16 +7,13 @@ from typing import Any, Callable, Mapping
 import torch
 from torch import nn
 
-from ..reps.equivariance import equivariance_error
+from ..reps.equivariance import _rms, equivariance_error, scale_adjusted_equivariance_error
 from .basis import HomBasis, bind_rep
 from .gated import RPPGatedNonlinearity
 from .linear import EquivariantLinear, RPPLinear
 
-__all__ = ["equivariance_error", "off_equivariant_fraction", "layer_report", "free_fractions"]
-
-
-def _rms(t: torch.Tensor) -> torch.Tensor:
-    return t.pow(2).mean().sqrt()
+__all__ = ["equivariance_error", "scale_adjusted_equivariance_error", "off_equivariant_fraction", "layer_report",
+           "free_fractions"]
 
 
 def off_equivariant_fraction(weight: torch.Tensor, rep_in: Any = None, rep_out: Any = None,

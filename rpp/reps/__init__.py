@@ -55,7 +55,7 @@ from .representation import (Prim, Atom, Rep, HomRep, DeferredRep, V, Scalar, Ps
                              uniform_rep, bind)
 from .solver import (SolverError, invariant_basis, solve_atom, constraint_residual, canonicalize_basis,
                      sparsify_basis)
-from .equivariance import equivariance_error
+from .equivariance import equivariance_error, scale_adjusted_equivariance_error
 from .blocks import (HomBlock, InvariantBlock, hom_blocks, invariant_blocks, group_components,
                      assemble_hom_basis, assemble_invariant_basis)
 from .projector import EquivariantProjector
@@ -66,7 +66,8 @@ Vector = V  # emlp's name for the base vector rep
 __all__ = [
     "Prim", "Atom", "Rep", "HomRep", "DeferredRep", "V", "Vector", "Scalar", "PseudoScalar", "T", "BlockV",
     "uniform_rep", "bind", "SolverError", "invariant_basis", "solve_atom", "constraint_residual",
-    "canonicalize_basis", "sparsify_basis", "equivariance_error", "HomBlock", "InvariantBlock", "hom_blocks", "invariant_blocks",
+    "canonicalize_basis", "sparsify_basis", "equivariance_error",
+    "scale_adjusted_equivariance_error", "HomBlock", "InvariantBlock", "hom_blocks", "invariant_blocks",
     "group_components", "assemble_hom_basis", "assemble_invariant_basis", "EquivariantProjector",
     "get_cache_dir", "set_cache_dir", "set_disk_cache", "clear_memory_cache",
 ]

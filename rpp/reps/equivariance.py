@@ -8,7 +8,7 @@ import torch
 
 from ..groups import Group
 
-__all__ = ["equivariance_error"]
+__all__ = ["equivariance_error", "scale_adjusted_equivariance_error"]
 
 
 def _rms(t: torch.Tensor) -> torch.Tensor:
@@ -81,3 +81,44 @@ def equivariance_error(f: Callable[[torch.Tensor], torch.Tensor] | torch.Tensor,
     y = f(x).reshape(x.shape[0], -1)
     errs = [_rel_err(f(x @ ri.T).reshape(x.shape[0], -1), y @ ro.T) for ri, ro in zip(rin, rout)]
     return sum(errs) / len(errs)
+
+
+@torch.no_grad()
+def scale_adjusted_equivariance_error(f: Callable[[torch.Tensor], torch.Tensor], rep_in: Any, rep_out: Any,
+                                      group: Group, x: torch.Tensor, generator: int | torch.Generator | None = 0,
+                                      batch: int = 500) -> float:
+    r"""The original RPP code's measure of learned equivariance (its experiments/Ensembles,
+    ``scale_adjusted_rel_err``): one group element per input, and ``mean|g - I|`` in the denominator.
+
+    Over each batch of ``batch`` inputs, ``rms(f(rho_in(g_i) x_i) - rho_out(g_i) f(x_i)) /
+    (rms(f(rho_in(g_i) x_i)) + rms(rho_out(g_i) f(x_i)) + mean|g_i - I|)`` (the rms and mean over the
+    whole batch, ``g_i`` the group's own matrices), averaged over the batches. :func:`equivariance_error`
+    applies each sampled element to every input and has no ``|g - I|`` term.
+
+    Args:
+        f: a callable ``(batch, rep_in.size()) -> (batch, rep_out.size())``.
+        rep_in, rep_out: representations (unbound ones are bound to ``group``).
+        group: the group to sample from.
+        x: inputs ``(n, rep_in.size())``.
+        generator: seed or ``torch.Generator`` for the samples.
+        batch: inputs per batch (the original: its test loader's 500).
+
+    Examples:
+        >>> from rpp.groups import O
+        >>> from rpp.reps import V
+        >>> scale_adjusted_equivariance_error(lambda z: 2 * z, V, V, O(3), torch.randn(8, 3)) < 1e-6
+        True
+    """
+    rep_in, rep_out = _bind(rep_in, group), _bind(rep_out, group)
+    if isinstance(generator, int):
+        generator = torch.Generator().manual_seed(generator)
+    errs = []
+    for xb in x.split(batch):
+        gs = group.samples(len(xb), generator=generator)
+        r_in, r_out = rep_in.rho(gs).to(xb), rep_out.rho(gs).to(xb)
+        y1 = f((r_in @ xb[..., None])[..., 0]).reshape(len(xb), -1)
+        y2 = (r_out @ f(xb).reshape(len(xb), -1, 1))[..., 0]
+        shift = (gs - torch.eye(gs.shape[-1], dtype=gs.dtype)).abs().mean().to(xb)
+        errs.append(float(_rms(y1 - y2) / (_rms(y1) + _rms(y2) + shift)))
+    return sum(errs) / len(errs)
+
