@@ -63,8 +63,10 @@ def table(jobs: pd.DataFrame, at: tuple[int, ...] = (10, 100)) -> pd.DataFrame:
             row["seeds"] = str(a.seed.nunique())
             rows.append(row)
     df = pd.DataFrame(rows).fillna("-")  # a median and diverged count only for runs made since they are logged
-    first = [c for c in df.columns if c not in ("s / epoch", "seeds")]
-    return df[first + [c for c in ("s / epoch", "seeds") if c in df]]
+    def rank(c: str) -> int:  # errors, median, diverged, then time and seeds (sorted is stable)
+        return 3 if c in ("s / epoch", "seeds") else 2 if c.startswith("diverged") else int(c.startswith("median"))
+
+    return df[sorted(df.columns, key=rank)]
 
 
 def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
