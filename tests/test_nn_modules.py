@@ -106,8 +106,13 @@ def test_state_dict_reload_in_new_process_is_bit_exact(tmp_path, kind):
     torch.save(model.state_dict(), base + ".pt")
     torch.save(x, base + ".x.pt")
     subprocess.run([sys.executable, "-c", _CHILD, str(ROOT), base, kind], check=True, timeout=120)
-    with torch.no_grad():
-        assert torch.equal(torch.load(base + ".y.pt"), model(x))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the child, whatever an earlier test in this process set
+    try:
+        with torch.no_grad():
+            assert torch.equal(torch.load(base + ".y.pt"), model(x))
+    finally:
+        torch.set_num_threads(threads)
     # only parameters are saved: bases and index tables are derived from the config
     assert all(k.endswith(("weight_coeff", "bias_coeff", "weight_in", "weight_out", "weight_basic", "bias_basic"))
                for k in model.state_dict())
