@@ -208,6 +208,13 @@ EQUIV_PAPER = {"inertia": 0.073, "modified_inertia": 0.121}
 EQUIV_EPOCHS = (5, 15, 30)  # the original's epoch indices (its log after epoch e's training: e + 1 epochs)
 
 
+def _steps_per_epoch(job) -> int:
+    """Optimiser steps per epoch of a job (a row with ``n_train`` and ``batch_size``): metrics are logged
+    at an epoch's last step."""
+    n = int(job.n_train)
+    return -(-n // min(int(job.batch_size), n))
+
+
 def equivariance_table(frames: dict[str, pd.DataFrame], grid: str = "equivariance_learned") -> pd.DataFrame:
     """Per task: RPP's scale-adjusted equivariance error (the original's measure) after 6, 16, 31 epochs
     (its epoch indices 5, 15, 30), mean ± std over seeds, beside the original's value, and
@@ -216,11 +223,11 @@ def equivariance_table(frames: dict[str, pd.DataFrame], grid: str = "equivarianc
     done = jobs[(jobs.status == "done") & (jobs.model == "rpp")]
     m = m[m.job_id.isin(done.job_id)]
     rows = []
-    for dataset, label in (("inertia", "inertia (exact O(3))"), ("modified_inertia", "modified inertia (O(2) left)")):
+    for dataset, label in ((match["dataset"], label) for g, match, label in EQUIV_TASKS if g == grid):
         d = done[done.dataset == dataset]
         if d.empty:
             continue
-        spe = -(-int(d.n_train.iloc[0]) // min(int(d.batch_size.iloc[0]), int(d.n_train.iloc[0])))
+        spe = _steps_per_epoch(d.iloc[0])
         md = m[m.job_id.isin(d.job_id)]
         at = lambda key, e: md[(md.key == key) & (md.step == (e + 1) * spe - 1)].value  # noqa: E731
         row = {"task": label}
@@ -250,8 +257,7 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
             m = m[m[col] == v]
         if m.empty:
             continue
-        first = m.iloc[0]
-        spe = -(-int(first.n_train) // min(int(first.batch_size), int(first.n_train)))  # steps per epoch
+        spe = _steps_per_epoch(m.iloc[0])
         key = next((k2 for k2 in EQUIV_KEYS if (m.key == k2).any()), None)
         if key is None:  # runs from before the error was logged during training
             continue
