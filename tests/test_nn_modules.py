@@ -2,6 +2,7 @@
 RPP convolutions, the MLP baseline and the HNN vector field."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +14,8 @@ from torch import nn
 from rpp.groups import O, SO2eR3
 from rpp.nn import (EMLP, MLP, MLPH, RPPEMLP, ConvNet, EquivariantLinear, HomBasis, RPPConv, RPPConvNet,
                     RPPGatedNonlinearity, RPPLinear, equivariance_error, hamiltonian_dynamics, layer_report,
-                    off_equivariant_fraction, prior_var_from_wd, wd_from_prior_var)
-from rpp.reps import Scalar, V
+                    kernels, off_equivariant_fraction, prior_var_from_wd, wd_from_prior_var)
+from rpp.reps import Scalar, V, clear_memory_cache, set_cache_dir
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,25 +94,42 @@ with torch.no_grad():
 """
 
 
+def _reload_in_child(base: str, kind: str, cache_dir: Path) -> torch.Tensor:
+    env = dict(os.environ, RPP_CACHE_DIR=str(cache_dir))
+    if not kernels.available(torch.zeros(1, dtype=torch.float64)):  # the same arithmetic as this process
+        env["RPP_NO_KERNELS"] = "1"
+    subprocess.run([sys.executable, "-c", _CHILD, str(ROOT), base, kind], check=True, timeout=120, env=env)
+    return torch.load(base + ".y.pt")
+
+
 @pytest.mark.parametrize("kind", ["rpp", "emlp"])
 def test_state_dict_reload_in_new_process_is_bit_exact(tmp_path, kind):
-    torch.manual_seed(0)
-    cls = RPPEMLP if kind == "rpp" else EMLP
-    model = cls(RIN, ROUT, G, ch=48, num_layers=2, dtype=torch.float64)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(0.01 * torch.randn_like(p))
-    x = torch.randn(32, RIN.size(), dtype=torch.float64)
-    base = str(tmp_path / "m")
-    torch.save(model.state_dict(), base + ".pt")
-    torch.save(x, base + ".x.pt")
-    subprocess.run([sys.executable, "-c", _CHILD, str(ROOT), base, kind], check=True, timeout=120)
+    # The bases are derived, not saved: bit-exact needs the child to read the bases the parent used.
+    # Earlier tests leave bases solved elsewhere (other cache dirs, other thread counts) in this process's
+    # memory cache, so the parent solves afresh into a cache dir of its own and hands it to the child.
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the child, whatever an earlier test in this process set
+    torch.set_num_threads(1)  # as the child (MKL picks threads by load otherwise)
+    set_cache_dir(tmp_path / "cache")
+    clear_memory_cache()
     try:
+        torch.manual_seed(0)
+        cls = RPPEMLP if kind == "rpp" else EMLP
+        model = cls(RIN, ROUT, G, ch=48, num_layers=2, dtype=torch.float64)
         with torch.no_grad():
-            assert torch.equal(torch.load(base + ".y.pt"), model(x))
+            for p in model.parameters():
+                p.add_(0.01 * torch.randn_like(p))
+        x = torch.randn(32, RIN.size(), dtype=torch.float64)
+        base = str(tmp_path / "m")
+        torch.save(model.state_dict(), base + ".pt")
+        torch.save(x, base + ".x.pt")
+        with torch.no_grad():
+            y = model(x)
+        assert torch.equal(_reload_in_child(base, kind, tmp_path / "cache"), y)
+        # a child that solves its bases itself agrees to rounding: bases are canonical, not bit-stable
+        torch.testing.assert_close(_reload_in_child(base, kind, tmp_path / "fresh"), y, rtol=1e-10, atol=1e-12)
     finally:
+        set_cache_dir(None)
+        clear_memory_cache()
         torch.set_num_threads(threads)
     # only parameters are saved: bases and index tables are derived from the config
     assert all(k.endswith(("weight_coeff", "bias_coeff", "weight_in", "weight_out", "weight_basic", "bias_basic"))
