@@ -19,6 +19,18 @@ def parser(prog: str, description: str) -> argparse.ArgumentParser:
     return ap
 
 
+def int32(text: str) -> int:
+    """argparse type: an integer that fits the 32-bit priority column."""
+    from .grid import INT32
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not INT32[0] <= v <= INT32[1]:
+        raise argparse.ArgumentTypeError(f"must fit a 32-bit integer, got {v}")
+    return v
+
+
 def run(prog: str, main: Callable[[], int]) -> None:
     """Run ``main`` and exit with its status; known errors become one line on stderr."""
     try:

@@ -334,6 +334,13 @@ def clear_restart(eng: Engine, fence) -> bool:
                             _fence_args(fence)).rowcount == 1
 
 
+def prioritize_ids(conn: Connection, ids: list[int], priority: int) -> int:
+    """Set the priority of the given jobs (claims take the highest first, ties by id)."""
+    if not ids:
+        return 0
+    return conn.execute(jobs.update().where(jobs.c.id.in_(ids)).values(priority=priority)).rowcount
+
+
 def cancel_ids(conn: Connection, ids: list[int]) -> int:
     """Cancel queued or running jobs; a running job's worker notices at its next heartbeat."""
     if not ids:

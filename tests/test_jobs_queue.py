@@ -20,6 +20,20 @@ def test_priorities_higher_first(jq):
     assert started == sorted(started)  # the database clock agrees
 
 
+def test_prioritize_reorders_queued_jobs(jq):
+    jq.submit(jq.grid("a", seeds=2, config={"steps": 1}))
+    jq.submit(jq.grid("b", seeds=2, config={"steps": 1}))
+    a, b = ([j["id"] for j in jq.jobs(g)] for g in ("a", "b"))
+    assert jq.ok("jobs.prioritize", "--priority", 3, "--grid", "b").strip() == "re-prioritised 2 job(s) to priority 3"
+    assert jq.ok("jobs.prioritize", "--priority", 7, a[1]).strip() == "re-prioritised 1 job(s) to priority 7"
+    out = jq.run_workers()
+    order = [int(i) for i in re.findall(r"\] job (\d+) \(\w+, attempt 1/3\) started", out)]
+    assert order == [a[1], b[0], b[1], a[0]]
+    r = jq.cli("jobs.prioritize", "--priority", 1, "--grid", "a")  # finished jobs are left alone
+    assert r.returncode == 1 and "nothing re-prioritised" in r.stderr and "is done" in r.stderr
+    assert [j["priority"] for j in jq.jobs("a")] == [0, 7]
+
+
 def test_max_jobs_and_until_empty(jq):
     jq.submit(jq.grid("g", seeds=5, config={"steps": 1}))
     w = jq.start("--max-jobs", 2, module="jobs.slot")  # no --until-empty: it stops because of --max-jobs alone

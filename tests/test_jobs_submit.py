@@ -204,7 +204,7 @@ def test_unusable_database_one_line_no_traceback(tmp_path):
 
 
 CLIS = ["jobs.submit", "jobs.worker", "jobs.slot", "jobs.status", "jobs.logs", "jobs.cancel", "jobs.requeue",
-        "rpp.experiments"]
+        "jobs.prioritize", "rpp.experiments"]
 
 # Runs each command's __main__ in one interpreter (start-up is the slow part) and reports, per
 # command line, the exit status and what it printed.
@@ -238,6 +238,8 @@ def test_help_and_usage_errors(tmp_path):
         ["jobs.cancel"], ["jobs.requeue"], ["jobs.logs"], ["jobs.logs", "x"], ["jobs.submit"],
         ["jobs.worker", "--workers", "0"], ["jobs.worker", "--devices", "tpu"], ["jobs.worker", "--lease", "0"],
         ["jobs.worker", "--max-jobs", "0"], ["jobs.requeue", "--status", "running", "1"],
+        ["jobs.prioritize", "1"], ["jobs.prioritize", "--priority", "x", "1"], ["jobs.prioritize", "--priority", "3"],
+        ["jobs.prioritize", "--priority", str(2**31), "1"],
         ["rpp.experiments", "nosuch"], ["rpp.experiments", "selftest", "--cfg", "steps=ten"],
         ["rpp.experiments", "selftest", "--cfg", "stepz=1"]]
     results = _run_mains(tmp_path, argvs)
