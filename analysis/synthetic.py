@@ -286,16 +286,17 @@ def load(db: str | None) -> dict[str, pd.DataFrame]:
 
 
 def regenerate(out: Path, db: str | None = None) -> list[Path]:
-    """Write the windy pendulum table and figure into ``out``; returns the paths written."""
+    """Write the tables and figures of every synthetic grid with finished jobs into ``out``; returns the
+    paths written (an error, and nothing written, when no grid has any)."""
     jobs = load(db)
-    if all(_done(j).empty for j in jobs.values()):
-        raise SystemExit("analysis.synthetic: error: no finished jobs of grids "
-                         f"{', '.join(jobs)} in the database")
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    written = [out / "windy_pendulum_table.md", out / "windy_pendulum_table.csv"]
-    written[0].write_text(markdown(windy_table(jobs)))
-    windy_numbers(jobs).to_csv(written[1], index=False)
-    written += windy_figure(jobs, out / "windy_pendulum")
+    written: list[Path] = []
+    if not all(_done(j).empty for j in jobs.values()):
+        written += [out / "windy_pendulum_table.md", out / "windy_pendulum_table.csv"]
+        written[0].write_text(markdown(windy_table(jobs)))
+        windy_numbers(jobs).to_csv(written[1], index=False)
+        written += windy_figure(jobs, out / "windy_pendulum")
     for grid, key, ref_grid, match in ABLATIONS:
         abl = results.jobs(db, grid)
         if _done(abl).empty:
@@ -330,6 +331,11 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
         (out / "equivariance_learned.md").write_text(markdown(t))
         t.to_csv(out / "equivariance_learned.csv", index=False)
         written += [out / "equivariance_learned.md", out / "equivariance_learned.csv"]
+    if not written:
+        if created:
+            out.rmdir()
+        grids = [*jobs, *(a[0] for a in ABLATIONS), *SYMMETRY, "equivariance_learned"]
+        raise SystemExit(f"analysis.synthetic: error: no finished jobs of grids {', '.join(grids)} in the database")
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")
     return written
 

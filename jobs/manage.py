@@ -31,7 +31,7 @@ def main(action: str) -> int:
                         help="which jobs to re-queue (default: failed and cancelled)")
     if action == "prioritize":
         ap.add_argument("--priority", type=cli.int32, required=True, help="the new priority (default of a grid: 0)")
-    args = ap.parse_args()
+    args = ap.parse_intermixed_args()  # options may come between the positional arguments
     if not args.ids and not args.grid:
         ap.error("name job ids or --grid")
     statuses = {"cancel": ("queued", "running"), "prioritize": ("queued", "running", "failed", "cancelled")

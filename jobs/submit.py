@@ -24,7 +24,7 @@ def main() -> int:
     ap.add_argument("--dry-run", action="store_true", help="print the jobs, write nothing")
     ap.add_argument("--rerun-failed", action="store_true", help="re-queue this grid's failed jobs")
     ap.add_argument("--allow-large", action="store_true", help="accept a grid of more than 100,000 jobs")
-    args = ap.parse_args()
+    args = ap.parse_intermixed_args()  # options may come between the positional arguments
     try:
         specs = load_specs(args.grid, args.overrides, args.allow_large)
     except GridError as e:

@@ -107,3 +107,25 @@ def test_synthetic_notebook_executes(windy_db, monkeypatch):
     assert any("original code's table" in t for t in md)
     assert any(t.startswith("**equivariance learned**") and "| 0.121 |" in t for t in md)
     assert any(t.startswith("**symmetry inertia**") for t in md)
+
+
+def test_synthetic_cli_draws_whatever_grids_finished(tmp_path):
+    """A database with one synthetic grid gets its figures, not an error about the others; one with none
+    gets one line naming them and no output folder."""
+    url = f"sqlite:///{tmp_path / 'results.db'}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cli = [sys.executable, "-m", "analysis.synthetic", "--db", url, "--out"]
+    subprocess.run([sys.executable, "-m", "jobs.submit", str(ROOT / "grids/paper/prior_var_modified_inertia.yaml"),
+                    "--db", url, "seeds=[0]", "grid.equiv_prior_var=[5.0]", "grid.basic_prior_var=[5.0]",
+                    "config.epochs=2", "config.ch=16", "config.num_layers=1", "config.n_train=64",
+                    "config.n_test=64", "config.batch_size=32", "config.checkpoint_every=0"],
+                   env=env, check=True, capture_output=True, timeout=120)
+    none = subprocess.run([*cli, str(tmp_path / "none")], env=env, capture_output=True, text=True, timeout=180)
+    assert none.returncode == 1 and not (tmp_path / "none").exists()
+    assert none.stderr.count("\n") == 1 and "no finished jobs of grids windy_pendulum" in none.stderr
+    assert "prior_var_modified_inertia" in none.stderr
+    run_grids(url, tmp_path / "runs", timeout=300)
+    out = subprocess.run([*cli, str(tmp_path / "figs")], env=env, capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        "prior_var_modified_inertia.csv", "prior_var_modified_inertia.pdf", "prior_var_modified_inertia.png"]

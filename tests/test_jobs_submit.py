@@ -60,6 +60,8 @@ def test_dry_run_writes_nothing(jq, tmp_path):
     assert r.returncode == 0, r.stderr
     assert len(r.stdout.strip().splitlines()) == 3
     assert "3 jobs (dry run, nothing written)" in r.stderr
+    r = jq.cli("jobs.submit", path, "--dry-run", "seeds=2")  # overrides may follow the options
+    assert r.returncode == 0 and "2 jobs (dry run, nothing written)" in r.stderr, r.stderr
     if jq.sqlite:
         assert not (tmp_path / "results.db").exists()
     else:
