@@ -10,6 +10,7 @@ Examples:
   python bench/sac.py                                       # Hopper-v5, 2 threads, every case
   SB3_PYTHON=/opt/sb3/bin/python python bench/sac.py --repeats 3
   python bench/sac.py --env Walker2d-v5 --cases mlp rpp_policy --steps 1500
+  python bench/sac.py --threads 1 --cases mlp rpp_policy_critic rpp_policy_critic+compile
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ OURS = textwrap.dedent("""
     exp = get("mujoco_sac")
     cfg = exp.validate(dict(env="{env}", model="{model}", total_steps={total}, start_steps={start},
                             log_every={every}, eval_every=10**9, eval_episodes=1, checkpoint_every=0,
-                            publish_buffer=False, seed=0))
+                            publish_buffer=False, seed=0, compile={compile}))
     import tempfile
     exp.run(cfg, L(tempfile.mkdtemp()))
     print(json.dumps(marks))
@@ -75,7 +76,9 @@ def rate(marks: list[list[float]]) -> float:
 def run_case(case: str, args) -> float:
     start, every = args.start, args.steps // 4
     total = start + args.steps
-    fmt = dict(threads=args.threads, env=args.env, model=case, total=total, start=start, every=every)
+    model, _, how = case.partition("+")  # e.g. rpp_policy_critic+compile: torch.compile's RPP networks
+    fmt = dict(threads=args.threads, env=args.env, model=model, total=total, start=start, every=every,
+               compile=how == "compile")
     if case == "sb3":
         cmd = [args.sb3_python, "-c", SB3.format(**fmt)]
     else:
@@ -127,7 +130,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps after the random phase")
     ap.add_argument("--start", type=int, default=300, help="random steps before learning")
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--cases", nargs="*", default=["mlp", "rpp_policy", "rpp_policy_critic", "sb3"])
+    ap.add_argument("--cases", nargs="*", default=["mlp", "rpp_policy", "rpp_policy_critic", "sb3"],
+                    help="mlp, rpp_policy, rpp_policy_critic (each also as NAME+compile: compile: true), sb3")
     ap.add_argument("--sb3-python", default=os.environ.get("SB3_PYTHON"))
     ap.add_argument("--actor-only", action="store_true", help="only the batch-1 actor timings")
     args = ap.parse_args()

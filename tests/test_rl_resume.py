@@ -15,11 +15,11 @@ pytest.importorskip("mujoco")
 TIMING = {"steps_per_s"}
 
 
-def _grid(h: JobsHarness, model: str):
+def _grid(h: JobsHarness, model: str, compile: bool = False):
     return h.grid("sac", experiment="mujoco_sac", seeds=[0], config={
         "env": "Hopper-v5", "model": model, "hidden": [32, 32], "batch_size": 32, "total_steps": 1400,
         "start_steps": 300, "eval_every": 350, "eval_episodes": 1, "log_every": 50, "checkpoint_every": 350,
-        "publish_buffer": True})
+        "publish_buffer": True, "compile": compile})
 
 
 def _curve(h: JobsHarness) -> dict:
@@ -28,18 +28,20 @@ def _curve(h: JobsHarness) -> dict:
     return {(r["key"], r["step"]): r["value"] for r in h.metrics(job["id"]) if r["key"] not in TIMING}
 
 
-@pytest.mark.parametrize("model", ["mlp", "rpp_policy_critic"])
-def test_killed_sac_job_resumes_to_the_uninterrupted_curve(tmp_path, model):
+@pytest.mark.parametrize("model, compile", [("mlp", False), ("rpp_policy_critic", False), ("rpp_policy_critic", True)],
+                         ids=["mlp", "rpp_policy_critic", "rpp_policy_critic-compiled"])
+def test_killed_sac_job_resumes_to_the_uninterrupted_curve(tmp_path, model, compile):
+    """compiled: the resumed process compiles its graphs again and must still match bit for bit"""
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     ref = JobsHarness(f"sqlite:///{tmp_path / 'a' / 'ref.db'}", tmp_path / "a")
     h = JobsHarness(f"sqlite:///{tmp_path / 'b' / 'killed.db'}", tmp_path / "b")
     try:
-        ref.submit(_grid(ref, model))
+        ref.submit(_grid(ref, model, compile))
         ref.run_workers("--threads", "1", module="jobs.worker", timeout=600)
         want = _curve(ref)
 
-        h.submit(_grid(h, model))
+        h.submit(_grid(h, model, compile))
         w = h.start("--threads", "1")
         (job,) = h.jobs("sac")
         ckpt = h.run_dir(job["id"]) / "checkpoint" / "checkpoint.pkl"

@@ -175,3 +175,30 @@ def test_frozen_weights_are_built_once_and_never_outlive_the_block(monkeypatch):
         q_fresh = agent.critic_target(obs, a1).detach()
     assert not torch.equal(q0, q1)
     torch.testing.assert_close(q1, q_fresh, rtol=0, atol=1e-5)
+
+
+def test_compiled_rpp_updates_match_eager_to_rounding():
+    """``compile: true`` compiles every RPP-EMLP (actor, critics, targets) in place, keeps the state dict's
+    keys, and its updates equal the eager ones up to float32 rounding; acting runs eagerly."""
+    from rpp.experiments.mujoco_sac import acting
+
+    sym = symmetries.get("Hopper-v5")
+    agents = []
+    for compile in (False, True):
+        cfg = get("mujoco_sac").validate({"env": "Hopper-v5", "model": "rpp_policy_critic", "compile": compile})
+        torch.manual_seed(0)
+        agents.append(build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu"))
+    eager, compiled = agents
+    assert eager.state_dict().keys() == compiled.state_dict().keys()
+    assert compiled.actor.net._compiled_call_impl is not None and eager.actor.net._compiled_call_impl is None
+    assert all(q._compiled_call_impl is not None for q in (*compiled.critic.q, *compiled.critic_target.q))
+    for k in range(3):
+        batch = _batch(n=32, obs=sym.obs_dim, act=sym.action_dim, seed=k)
+        for a in agents:
+            a.update(batch)
+    for (k, p), q in zip(eager.state_dict().items(), compiled.state_dict().values()):
+        torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=k)
+    obs = torch.randn(1, sym.obs_dim)
+    with acting(cfg):
+        torch.testing.assert_close(compiled.act(obs, deterministic=True), eager.act(obs, deterministic=True),
+                                   rtol=1e-4, atol=1e-6)

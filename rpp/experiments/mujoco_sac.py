@@ -10,6 +10,7 @@ over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this diffe
   on the same episodes as an uninterrupted one (the original seeded the eval env once);
 - the Adam betas default to (0.5, 0.999) for the RPP variants (the appendix; the code's ``--gan_betas``
   flag, off by default there) and (0.9, 0.999) for the MLP baseline.
+``compile: true`` runs the RPP networks' updates through ``torch.compile`` (the original's were jax-jitted).
 
 Checkpoints (every ``checkpoint_every`` steps): networks, targets, optimisers, temperature, the replay
 buffer (one float32 ``.npz``), both envs' simulator states and random streams, and the loop's
@@ -53,7 +54,32 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
                         grad_clip=cfg["grad_clip"] or None, init_temperature=cfg["init_temperature"],
                         target_entropy=cfg["target_entropy"])
     gen = torch.Generator(device=device).manual_seed(cfg["seed"])
-    return SAC(actor.to(device), critic.to(device), action_dim, sac_cfg, generator=gen)
+    agent = SAC(actor.to(device), critic.to(device), action_dim, sac_cfg, generator=gen)
+    if cfg["compile"]:
+        compile_rpp_networks(agent)
+    return agent
+
+
+def compile_rpp_networks(agent) -> int:
+    """``torch.compile`` every RPP-EMLP of ``agent`` in place (actor, critics, target critics: state dict
+    keys unchanged); returns how many. Acting stays eager (:func:`acting`): batch-1 calls would only add
+    graphs to compile."""
+    from rpp.nn import RPPEMLP
+
+    nets = [m for part in (agent.actor, agent.critic, agent.critic_target) for m in part.modules()
+            if isinstance(m, RPPEMLP)]
+    for m in nets:
+        m.compile()
+    return len(nets)
+
+
+def acting(cfg: dict):
+    """The context of every ``agent.act`` call: compiled networks run eagerly there."""
+    import contextlib
+
+    import torch
+
+    return torch.compiler.set_stance("force_eager") if cfg["compile"] else contextlib.nullcontext()
 
 
 def evaluate(agent, env, episodes: int, seed: int, device) -> tuple[list[float], list[int]]:
@@ -144,7 +170,8 @@ def run(cfg: dict, log) -> dict:
             action = env.action_space.sample().astype(np.float64)
             action = 2.0 * (action - env.action_space.low) / (env.action_space.high - env.action_space.low) - 1.0
         else:
-            a = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
+            with acting(cfg):
+                a = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
             action = a[0].cpu().numpy().astype(np.float64)
         next_obs, reward, terminated, truncated, _ = env.step(to_env_action(env, action))
         buffer.add(obs, action, reward, next_obs, terminated, terminated or truncated)
@@ -174,7 +201,9 @@ def run(cfg: dict, log) -> dict:
                 extra["critic_free_fraction"] = free_fraction(agent.critic)
             log.log(step, **{k: float(v) for k, v in info.items()}, alpha=agent.alpha, **rates, **extra)
         if s["step"] % cfg["eval_every"] == 0 or s["step"] == total:
-            returns, lengths = evaluate(agent, eval_env, cfg["eval_episodes"], seed + 10_000 + s["evals"], device)
+            with acting(cfg):
+                returns, lengths = evaluate(agent, eval_env, cfg["eval_episodes"], seed + 10_000 + s["evals"],
+                                            device)
             s["evals"] += 1
             s["last_eval"] = float(np.mean(returns))
             s["best"] = float(max(s["best"], s["last_eval"]))
@@ -233,5 +262,9 @@ EXPERIMENT = Experiment(
         "checkpoint_every": Param("int", 10_000, "steps between checkpoints (0: never)", min=0),
         "publish_buffer": Param("bool", None, "register the final replay buffer as artefact replay_buffer "
                                               "(default: for the mlp baseline)"),
+        "compile": Param("bool", False, "torch.compile the RPP networks' updates (rpp_policy_critic ~1.4x "
+                                        "faster on a CPU after ~30 s of compiling; equal to an eager run to "
+                                        "rounding, not bit for bit; MLPs stay eager: compiled they were slower)",
+                         since="0.3"),
     },
 )

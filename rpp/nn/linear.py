@@ -55,7 +55,9 @@ def frozen_active() -> bool:
 
 def _frozen(module: nn.Module, name: str, tensors: tuple, build):
     """``build()``, or inside :func:`frozen_weights` (gradients off) the value built for the same tensors."""
-    if not getattr(_FROZEN, "depth", 0) or torch.is_grad_enabled() or torch.compiler.is_compiling():
+    # is_compiling first: a compiled graph must not guard on the thread-local depth (its first use, at
+    # the first evaluation, would recompile every graph, and a resumed run would compile a different set)
+    if torch.compiler.is_compiling() or not getattr(_FROZEN, "depth", 0) or torch.is_grad_enabled():
         return build()
     key = tuple((t.data_ptr(), t._version, t.device, t.dtype) for t in tensors if t is not None)
     cache = module.__dict__.get("_frozen_cache")
