@@ -262,9 +262,10 @@ EXPERIMENT = Experiment(
         "checkpoint_every": Param("int", 10_000, "steps between checkpoints (0: never)", min=0),
         "publish_buffer": Param("bool", None, "register the final replay buffer as artefact replay_buffer "
                                               "(default: for the mlp baseline)"),
-        "compile": Param("bool", False, "torch.compile the RPP networks' updates (rpp_policy_critic ~1.4x "
-                                        "faster on a CPU after ~30 s of compiling; equal to an eager run to "
-                                        "rounding, not bit for bit; MLPs stay eager: compiled they were slower)",
+        "compile": Param("bool", False, "torch.compile the RPP networks' updates (Hopper, 1 thread: 1.23x "
+                                        "(rpp_policy) and 1.14x (rpp_policy_critic) env steps/s after ~30 s of "
+                                        "compiling; equal to an eager run to rounding, not bit for bit; MLPs stay "
+                                        "eager: compiled they were slower)",
                          since="0.3"),
     },
 )
