@@ -66,6 +66,8 @@ def prior_sweep_figure(frame, refs: dict[str, float], title: str, ylabel: str, p
     a.set(xticks=range(heat.shape[1]), xticklabels=[f"{v:g}" for v in heat.columns],
           yticks=range(heat.shape[0]), yticklabels=[f"{v:g}" for v in heat.index],
           xlabel=clabel, ylabel=rlabel, title=title)
+    if heat.shape[1] > 6:  # long sweeps: slanted labels do not run into each other
+        a.tick_params(axis="x", labelrotation=45)
     for (i, j), v in np.ndenumerate(heat.values):
         if np.isfinite(v):
             a.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")

@@ -98,7 +98,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
     """Every seed's MSE, one column group per model, one colour per protocol row; log y."""
     recs = windy_rows(jobs)
     labels = list(dict.fromkeys(r["protocol"] for r in recs))
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), constrained_layout=True)
     width = 0.8 / max(1, len(labels) + 1)
     for i, model in enumerate(MODELS):
         for k, label in enumerate(labels):
@@ -114,7 +114,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
                    label="original code's table (mean of 10)" if i == 0 else None)
     ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",
            ylabel="rollout MSE (5 states, dt 0.2)", title="Windy double spring pendulum")
-    ax.legend(fontsize="small", loc="upper right")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2)  # below: clear of the boxes
     return save_figure(fig, path)
 
 
