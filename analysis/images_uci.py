@@ -44,12 +44,31 @@ def uci_jobs(jobs: pd.DataFrame, sweeps: bool = False) -> pd.DataFrame:
     return done[~done.grid.isin(varied[varied > 1].index)]
 
 
+def _column(frame: pd.DataFrame, name: str, default: float) -> pd.Series:
+    return frame[name].fillna(default) if name in frame else pd.Series(default, index=frame.index)
+
+
+def _label(dataset: str, standardize: str, val_fraction: float) -> str:
+    """``diabetes``, ``diabetes (zscore)``, ``diabetes (zscore, NLL noise on 15% held out)``."""
+    parts = [standardize] if standardize != "none" else []
+    if val_fraction:
+        parts.append(f"NLL noise on {val_fraction:.0%} held out")
+    return f"{dataset} ({', '.join(parts)})" if parts else dataset
+
+
+def labelled(done: pd.DataFrame) -> pd.DataFrame:
+    """``done`` with ``dataset`` naming the setting too (standardisation, held-out noise fit): one block of
+    rows, one figure panel and one CSV group per setting."""
+    if done.empty:
+        return done
+    st = done.standardize if "standardize" in done else pd.Series("none", index=done.index)
+    return done.assign(dataset=[_label(ds, s, vf) for ds, s, vf in
+                                zip(done.dataset, st.fillna("none"), _column(done, "val_fraction", 0.0))])
+
+
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
     """dataset x model: test RMSE and NLL over seeds (the lowest mean RMSE of a data set in bold)."""
-    done = uci_jobs(jobs)
-    if "standardize" in done:  # one block of rows per data set and standardisation
-        done = done.assign(dataset=[ds if st == "none" else f"{ds} ({st})"
-                                    for ds, st in zip(done.dataset, done.standardize)])
+    done = labelled(uci_jobs(jobs))
     rows = []
     for ds, d in done.groupby("dataset") if not done.empty else ():
         means = {m: d.loc[d.model == m, "summary.test_rmse"].mean() for m, _ in MODELS}
@@ -84,7 +103,7 @@ def image_table(jobs: pd.DataFrame) -> pd.DataFrame:
 
 
 def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
-    done = uci_jobs(jobs)
+    done = labelled(uci_jobs(jobs))
     g = done.groupby(["dataset", "model"])
     out = pd.DataFrame({"rmse_mean": g["summary.test_rmse"].mean(), "rmse_std": g["summary.test_rmse"].std(),
                         "nll_mean": g["summary.test_nll"].mean(), "nll_std": g["summary.test_nll"].std(),
@@ -93,7 +112,7 @@ def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
 
 
 def figure(jobs: pd.DataFrame, path: Path) -> list[Path]:
-    done = uci_jobs(jobs)
+    done = labelled(uci_jobs(jobs))
     sets = sorted(done.dataset.unique())
     fig, axes = plt.subplots(1, len(sets), figsize=(4.5 * len(sets), 3.8), squeeze=False, constrained_layout=True)
     for ax, ds in zip(axes[0], sets):
@@ -137,6 +156,8 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
         ref = done[(done.dataset == ds) & (done.grid != grid)]
         if "standardize" in ref:
             ref = ref[ref.standardize == st]
+        vf = _column(d, "val_fraction", 0.0).iloc[0]
+        ref = ref[_column(ref, "val_fraction", 0.0) == vf]
         refs = {f"{label} (mean)": ref.loc[ref.model == m, "summary.test_rmse"].mean()
                 for m, label in MODELS[:2] if (ref.model == m).any()}
         frame.to_csv(out / f"{grid}.csv", index=False)
@@ -175,6 +196,8 @@ def _register() -> None:
 
     register("uci_diabetes", ("uci_diabetes",), lambda j: table(j["uci_diabetes"]),
              "UCI pipeline on scikit-learn's diabetes: conv vs MLP vs RPP, test RMSE and NLL")
+    register("uci_diabetes_heldout", ("uci_diabetes_heldout",), lambda j: table(j["uci_diabetes_heldout"]),
+             "UCI pipeline on diabetes with the NLL's noise fitted on 15% held-out training rows")
     register("uci_prior_sweep", ("uci_prior_sweep",), lambda j: sweep_table(j["uci_prior_sweep"]),
              "RPP's two path priors on z-scored diabetes: test RMSE over conv_wd x basic_wd")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),

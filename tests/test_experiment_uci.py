@@ -111,3 +111,30 @@ def test_nll_noise_from_held_out_rows(tmp_path):
     assert exp.identity(exp.validate(base)) == exp.identity(exp.validate({**base, "val_fraction": 0.0}))
     with pytest.raises(ValueError, match="below 0.9"):
         exp.run(exp.validate({**base, "val_fraction": 0.95}), PrintLogger(tmp_path / "c", every=10**9))
+
+
+def test_table_keeps_each_setting_apart():
+    """Rows differing in standardisation or in the held-out noise fit are separate blocks of the table, of
+    the CSV and of the figure, not pooled seeds of one model (jobs from before val_fraction have none)."""
+    import pandas as pd
+
+    from analysis.images_uci import labelled, numbers, table
+
+    rows = []
+    for st, vf in (("none", float("nan")), ("zscore", float("nan")), ("zscore", 0.15)):
+        for m, rmse in (("conv", 3.0), ("mlp", 2.0), ("rpp", 1.0)):
+            for seed in (0, 1):
+                rows.append({"experiment": "uci", "status": "done", "grid": f"g{vf}", "dataset": "diabetes",
+                             "standardize": st, "val_fraction": vf, "model": m, "seed": seed, "epochs": 5,
+                             "conv_wd": 1e-4, "basic_wd": 1e-2,
+                             "summary.test_rmse": rmse + (st == "zscore") * 10 + (vf == 0.15) * 100 + seed,
+                             "summary.test_nll": 1.0})
+    jobs = pd.DataFrame(rows)
+    assert list(dict.fromkeys(labelled(jobs).dataset)) == [
+        "diabetes", "diabetes (zscore)", "diabetes (zscore, NLL noise on 15% held out)"]
+    t = table(jobs)
+    assert len(t) == 9 and (t.seeds == "2").all()
+    n = numbers(jobs).set_index(["dataset", "model"])
+    assert n.loc[("diabetes", "rpp"), "rmse_mean"] == 1.5
+    assert n.loc[("diabetes (zscore, NLL noise on 15% held out)", "conv"), "rmse_mean"] == 113.5
+    assert (n.n == 2).all()
