@@ -273,8 +273,11 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
             f = curves(m, key, [])
             b.plot((f.step + 1) / spe, f["mean"], color=f"C{k}", ls=["-", "--", ":", "-."][j % 4],
                    label=f"{label}, layer {key.removeprefix('free_fraction_L')}")
-    a.set(yscale="log", xlabel="epoch", ylabel="relative equivariance error", title="RPP: equivariance learned")
-    b.set(yscale="log", xlabel="epoch", ylabel="|B| / (|A| + |B|)", title="RPP: free path's share of each layer")
+    # log epochs: the inertia protocols train for 50 epochs, the windy pendulum's for 2000
+    a.set(xscale="log", yscale="log", xlabel="epoch", ylabel="relative equivariance error",
+          title="RPP: equivariance learned")
+    b.set(xscale="log", yscale="log", xlabel="epoch", ylabel="|B| / (|A| + |B|)",
+          title="RPP: free path's share of each layer")
     for ax in (a, b):
         ax.grid(alpha=0.3)
         ax.legend(fontsize="x-small")
