@@ -150,10 +150,24 @@ SYMMETRY = {"symmetry_inertia": ("inertia", "test_mse", {"O3": "exact: O(3)", "S
                                   {"O2eR3": "exact: O(2) about z", "SO3": "misspecified: SO(3)"})}
 
 
-def symmetry_table(jobs: pd.DataFrame) -> pd.DataFrame:
+def _final_equivariance_error(done: pd.DataFrame, metrics: pd.DataFrame | None) -> pd.Series:
+    """Each job's equivariance error at the end: its summary's, else the last logged one (the windy
+    pendulum experiment logs it during training only)."""
+    col = done["summary.equivariance_error"] if "summary.equivariance_error" in done else pd.Series(
+        float("nan"), index=done.index)
+    if metrics is not None and not metrics.empty and col.isna().any():
+        m = metrics[metrics.key == "equivariance_error"].sort_values("step")
+        last = m.groupby("job_id").value.last()
+        col = col.fillna(done.job_id.map(last))
+    return col
+
+
+def symmetry_table(jobs: pd.DataFrame, metrics: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per model group (exact, misspecified): each model's error 'mean ± std [min, max]' over seeds
-    (the lowest mean in bold), RPP's equivariance error under the data's symmetry, the seeds."""
+    (the lowest mean in bold), RPP's equivariance error under the data's symmetry at the end of training
+    (``metrics``: the logged series, for jobs whose summary lacks it), the seeds."""
     done = _done(jobs)
+    done = done.assign(**{"summary.equivariance_error": _final_equivariance_error(done, metrics)})
     task, key, roles = SYMMETRY[done.grid.iloc[0]]
     rows = []
     for group, role in roles.items():
@@ -318,7 +332,7 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
     sym = {g: j for g, j in sym.items() if not _done(j).empty}
     if sym:
         for g, j in sym.items():
-            t = symmetry_table(j)
+            t = symmetry_table(j, results.metrics(db, g, keys=["equivariance_error"]))
             (out / f"{g}.md").write_text(markdown(t))
             t.to_csv(out / f"{g}.csv", index=False)
             written += [out / f"{g}.md", out / f"{g}.csv"]
@@ -349,8 +363,9 @@ def _register() -> None:
     register("windy_pendulum_protocols", ("windy_pendulum", "windy_pendulum_original"), windy_table,
              "windy pendulum: our protocol vs the original code's, beside its table")
     for g in SYMMETRY:
-        register(g, (g,), lambda j, g=g: symmetry_table(j[g]),
-                 f"Figure 2a, {SYMMETRY[g][0]}: MLP / EMLP / RPP with an exact and a misspecified group")
+        register(g, (g,), lambda j, g=g: symmetry_table(j[g], j.get(f"{g}.metrics")),
+                 f"Figure 2a, {SYMMETRY[g][0]}: MLP / EMLP / RPP with an exact and a misspecified group",
+                 metric_keys=("equivariance_error",))
     register("prior_var_modified_inertia", ("prior_var_modified_inertia",),
              lambda j: ablation_table(j["prior_var_modified_inertia"]),
              "Figure 2b, modified inertia: RPP's test MSE over the two prior variances")

@@ -129,3 +129,31 @@ def test_synthetic_cli_draws_whatever_grids_finished(tmp_path):
     assert out.returncode == 0, out.stderr
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
         "prior_var_modified_inertia.csv", "prior_var_modified_inertia.pdf", "prior_var_modified_inertia.png"]
+
+
+def test_symmetry_table_reads_the_logged_error_when_the_summary_lacks_it():
+    """The windy pendulum experiment (symmetry_pendulum's) logs its equivariance error during training
+    only: the table takes each RPP job's last logged value; a summary's value wins where there is one."""
+    from analysis.synthetic import symmetry_table
+
+    rows, logged = [], []
+    for i, (group, model, seed) in enumerate((g, m, s) for g in ("O2eR3", "SO3") for m in ("mlp", "emlp", "rpp")
+                                             for s in (0, 1)):
+        rows.append({"job_id": i, "grid": "symmetry_pendulum", "status": "done", "group": group, "model": model,
+                     "seed": seed, "summary.test_mse": 1e-4 * (1 + i)})
+        if model == "rpp":
+            final = (0.002 if group == "O2eR3" else 0.02) * (1 + seed)
+            logged += [{"job_id": i, "key": "equivariance_error", "step": 9, "value": 1.0},
+                       {"job_id": i, "key": "equivariance_error", "step": 99, "value": final}]
+    t = symmetry_table(pd.DataFrame(rows), pd.DataFrame(logged))
+    assert list(t["model group"]) == ["exact: O(2) about z", "misspecified: SO(3)"]
+    from analysis.frames import spread
+
+    assert list(t["RPP equivariance error"]) == [spread(pd.Series([0.002, 0.004]), 2, bounds=False),
+                                                 spread(pd.Series([0.02, 0.04]), 2, bounds=False)]
+    assert t["RPP equivariance error"].iloc[0].startswith("0.003 ± ")
+    assert (t.seeds == "2 / 2 / 2").all()
+    with_summary = pd.DataFrame(rows).assign(**{"summary.equivariance_error": float("nan")})
+    with_summary.loc[(with_summary.model == "rpp") & (with_summary.group == "SO3"), "summary.equivariance_error"] = 0.5
+    t = symmetry_table(with_summary, pd.DataFrame(logged))
+    assert t["RPP equivariance error"].iloc[1].startswith("0.5 ± 0")
