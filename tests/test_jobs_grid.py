@@ -1,6 +1,8 @@
 """Grid files -> job configs: seeds, cartesian product, overrides, exclude, CLI overrides, hashing, needs."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import yaml
 
@@ -153,3 +155,21 @@ def test_bad_yaml(tmp_path):
         load(path)
     with pytest.raises(GridError, match="cannot read grid file"):
         load(tmp_path / "missing.yaml")
+
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "grids").rglob("*.yaml")),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_shipped_grid_expands_into_valid_jobs(path, tmp_path, monkeypatch):
+    """Each grid file under grids/ loads, expands and validates against its experiment's schema (what
+    jobs.submit checks before writing anything), and no two of its jobs are the same job. The grids of
+    data sets this machine cannot have are refused, naming the files they expect."""
+    monkeypatch.setenv("RPP_DATA", str(tmp_path))  # empty: whatever data this machine has is not read
+    if path.parent.name == "paper" and path.name in ("cifar10.yaml", "uci.yaml"):
+        with pytest.raises(GridError, match=f"not found: .*{tmp_path}/"):
+            load_specs(path, [], allow_large=True)
+        return
+    specs = load_specs(path, [], allow_large=True)
+    assert specs
+    hashes = [s.config_hash for s in specs]
+    assert len(set(hashes)) == len(hashes)
