@@ -44,7 +44,7 @@ def uci_jobs(jobs: pd.DataFrame, sweeps: bool = False) -> pd.DataFrame:
     return done[~done.grid.isin(varied[varied > 1].index)]
 
 
-def _column(frame: pd.DataFrame, name: str, default: float) -> pd.Series:
+def _column(frame: pd.DataFrame, name: str, default) -> pd.Series:
     return frame[name].fillna(default) if name in frame else pd.Series(default, index=frame.index)
 
 
@@ -61,9 +61,9 @@ def labelled(done: pd.DataFrame) -> pd.DataFrame:
     rows, one figure panel and one CSV group per setting."""
     if done.empty:
         return done
-    st = done.standardize if "standardize" in done else pd.Series("none", index=done.index)
-    return done.assign(dataset=[_label(ds, s, vf) for ds, s, vf in
-                                zip(done.dataset, st.fillna("none"), _column(done, "val_fraction", 0.0))])
+    return done.assign(dataset=[_label(ds, st, vf) for ds, st, vf in
+                                zip(done.dataset, _column(done, "standardize", "none"),
+                                    _column(done, "val_fraction", 0.0))])
 
 
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -148,16 +148,13 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
     """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
     written = []
     done = uci_jobs(jobs, sweeps=True)
+    lab = labelled(done)  # a sweep's references: the same data set and setting, from the other grids
     for grid, d in done.groupby("grid") if not done.empty else ():
         frame = sweep_frame(d)
         if frame.empty:
             continue
         ds, st = d.dataset.iloc[0], d.standardize.iloc[0] if "standardize" in d else "none"
-        ref = done[(done.dataset == ds) & (done.grid != grid)]
-        if "standardize" in ref:
-            ref = ref[ref.standardize == st]
-        vf = _column(d, "val_fraction", 0.0).iloc[0]
-        ref = ref[_column(ref, "val_fraction", 0.0) == vf]
+        ref = lab[(lab.dataset == lab.loc[d.index[0], "dataset"]) & (lab.grid != grid)]
         refs = {f"{label} (mean)": ref.loc[ref.model == m, "summary.test_rmse"].mean()
                 for m, label in MODELS[:2] if (ref.model == m).any()}
         frame.to_csv(out / f"{grid}.csv", index=False)

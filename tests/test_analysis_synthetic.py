@@ -134,6 +134,7 @@ def test_synthetic_cli_draws_whatever_grids_finished(tmp_path):
 def test_symmetry_table_reads_the_logged_error_when_the_summary_lacks_it():
     """The windy pendulum experiment (symmetry_pendulum's) logs its equivariance error during training
     only: the table takes each RPP job's last logged value; a summary's value wins where there is one."""
+    from analysis.frames import spread
     from analysis.synthetic import symmetry_table
 
     rows, logged = [], []
@@ -147,8 +148,6 @@ def test_symmetry_table_reads_the_logged_error_when_the_summary_lacks_it():
                        {"job_id": i, "key": "equivariance_error", "step": 99, "value": final}]
     t = symmetry_table(pd.DataFrame(rows), pd.DataFrame(logged))
     assert list(t["model group"]) == ["exact: O(2) about z", "misspecified: SO(3)"]
-    from analysis.frames import spread
-
     assert list(t["RPP equivariance error"]) == [spread(pd.Series([0.002, 0.004]), 2, bounds=False),
                                                  spread(pd.Series([0.02, 0.04]), 2, bounds=False)]
     assert t["RPP equivariance error"].iloc[0].startswith("0.003 ± ")

@@ -157,7 +157,6 @@ def test_bad_yaml(tmp_path):
         load(tmp_path / "missing.yaml")
 
 
-
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "grids").rglob("*.yaml")),
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_shipped_grid_expands_into_valid_jobs(path, tmp_path, monkeypatch):
