@@ -295,23 +295,42 @@ def test_hom_basis_assembly_matches_blocks(force_gather, sparse, monkeypatch):
             torch.testing.assert_close(c0, c1)
 
 
-@pytest.mark.parametrize("task", ["inertia", "mujoco_Ant"])
-def test_frozen_weights_give_the_same_function(task):
-    """Inside ``frozen_weights`` (dense cached matrices, bilinear stages as single GEMMs) an EMLP computes
-    what it computes outside, in float64, and a parameter change is still seen after the block."""
-    from rpp.nn import RPPEMLP, frozen_weights
+@pytest.mark.parametrize("cls", ["EMLP", "RPPEMLP"])
+@pytest.mark.parametrize("task", ["inertia", "mujoco_Ant", "mujoco_Humanoid"])
+def test_frozen_weights_give_the_same_function(task, cls, monkeypatch):
+    """Inside ``frozen_weights`` an EMLP runs as one plan of dense matrices (no module's forward is
+    called) and computes what it computes outside, in float64, with gates (O(3), SO(2)) and without
+    (Z(4)); a parameter change is still seen after the block."""
+    import rpp.nn as rnn
+    from rpp.nn import frozen_weights
+    from rpp.nn.emlp import EMLPBlock
     from zoo import PAPER
 
     G, rep_in, rep_out = PAPER[task]
     torch.manual_seed(0)
-    model = RPPEMLP(rep_in, rep_out, G, ch=32, num_layers=2, dtype=torch.float64)
+    model = getattr(rnn, cls)(rep_in, rep_out, G, ch=32, num_layers=2, dtype=torch.float64)
+    if cls == "RPPEMLP":  # free paths of the size a trained model has, not 1e-3
+        with torch.no_grad():
+            for p in model.free_parameters():
+                p.normal_(0.0, 0.3)
     x = torch.randn(7, int(rep_in(G).size()), dtype=torch.float64)
     with torch.no_grad():
         want = model(x)
         with frozen_weights():
-            got1, got2 = model(x), model(x)
+            got1 = model(x)
+            monkeypatch.setattr(EMLPBlock, "forward_t", lambda self, xt: pytest.fail("module forward called"))
+            got2 = model(x)
+            monkeypatch.undo()
     torch.testing.assert_close(got1, want, rtol=1e-12, atol=1e-12)
     assert torch.equal(got1, got2)
+    bilinear = model.network[1].bilinear  # a layer called on its own inside the block: its cached stages
+    h = torch.randn(5, bilinear.in_features, dtype=torch.float64)
+    with torch.no_grad():
+        want_b = bilinear(h)
+        with frozen_weights():
+            got_b = bilinear(h), bilinear(h)
+    torch.testing.assert_close(got_b[0], want_b, rtol=1e-12, atol=1e-12)
+    assert torch.equal(*got_b)
     with torch.no_grad():
         for p in model.parameters():
             p.mul_(1.1)

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -398,16 +398,36 @@ class BiLinear(nn.Module):
         if not torch.is_grad_enabled():  # acting and evaluation: the same three maps, no autograd nodes
             xt = xt.contiguous()
             if frozen_active():  # weights fixed for many calls: each GEMM stage as one dense matrix
-                mz = _frozen(self, "z", (self.weight_in,), lambda: self._z_form.dense(self.weight_in))
-                my = _frozen(self, "y", (self.weight_out,), lambda: self._y_form.dense(self.weight_out))
-                prods = self._p_form.compute("out", xt, (mz @ xt).contiguous(), None)
-                return my @ prods
+                return _frozen(self, "plan", (self.weight_in, self.weight_out), self.frozen_forward_t)(xt)
             z = self._z_form.compute("out", self.weight_in, xt, None)
             prods = self._p_form.compute("out", xt, z, None)
             return self._y_form.compute("out", self.weight_out, prods, None)
         z = trilinear.apply(self._z_form, self.weight_in, xt)
         prods = trilinear.apply(self._p_form, xt, z)
         return trilinear.apply(self._y_form, self.weight_out, prods)
+
+    def frozen_forward_t(self, residual: bool = False) -> Callable[[torch.Tensor], torch.Tensor]:
+        """:meth:`forward_t` (plus its input when ``residual``, as an EMLP block adds it) with this
+        moment's weights bound in: the two GEMM stages as dense matrices around the fused products."""
+        if not self.paths:
+            return (lambda xt: xt) if residual else (lambda xt: xt.new_zeros(self.out_features, xt.shape[1]))
+        if self._y_form is None or not kernels.available(self.weight_in):
+            def plain(xt: torch.Tensor) -> torch.Tensor:
+                y = self._forward_autograd(xt)
+                return xt + y if residual else y
+
+            return plain
+        with torch.no_grad():
+            mz = self._z_form.dense(self.weight_in).detach()
+            my = self._y_form.dense(self.weight_out).detach()
+        meta, t_pos, rows = self.path_meta, self.t_pos, self._p_rows
+
+        def fused(xt: torch.Tensor) -> torch.Tensor:
+            xt = xt.contiguous()
+            prods = kernels.products(xt, meta, t_pos, (mz @ xt).contiguous(), rows)
+            return torch.addmm(xt, my, prods) if residual else my @ prods
+
+        return fused
 
     def _forward_autograd(self, xt: torch.Tensor, xt_in: torch.Tensor | None = None) -> torch.Tensor:
         """The forward as plain differentiable torch ops (GPU, torch.compile, no C compiler); with

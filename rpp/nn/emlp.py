@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import torch
 from torch import nn
@@ -11,7 +11,7 @@ from .basis import bind_rep
 from .bilinear import BiLinear
 from .gated import GatedNonlinearity, RPPGatedNonlinearity, gated
 from .hamiltonian import hamiltonian_dynamics
-from .linear import EquivariantLinear, RPPLinear
+from .linear import EquivariantLinear, RPPLinear, _frozen, frozen_active
 from .priors import DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_penalty
 
 __all__ = ["EMLPBlock", "EMLP", "RPPEMLP", "EMLPH", "RPPEMLPH", "hidden_reps"]
@@ -84,6 +84,12 @@ class EMLPBlock(nn.Module):
         lin = self.linear.forward_t(xt)
         return self.nonlinearity.forward_t(lin + self.bilinear.forward_t(lin))
 
+    def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """:meth:`forward_t` as a plain function of the activations, this moment's weights bound in."""
+        linear, bilinear = self.linear.frozen_forward_t(), self.bilinear.frozen_forward_t(residual=True)
+        act = self.nonlinearity.frozen_forward_t()
+        return lambda xt: act(bilinear(linear(xt)))
+
 
 class EMLP(nn.Module):
     r"""Equivariant MLP: ``num_layers`` :class:`EMLPBlock`\ s and an equivariant linear head.
@@ -141,9 +147,28 @@ class EMLP(nn.Module):
         # the batch without transposing any activation (one transpose in, one out)
         lead = x.shape[:-1]
         h = x.reshape(-1, x.shape[-1]).t()
-        for layer in self.network:
-            h = layer.forward_t(h)
+        if frozen_active() and not torch.is_grad_enabled() and not torch.compiler.is_compiling():
+            h = self._frozen_plan()(h)
+        else:
+            for layer in self.network:
+                h = layer.forward_t(h)
         return h.t().reshape(*lead, h.shape[0])
+
+    def _frozen_plan(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        # Inside frozen_weights the whole network is one function of dense matrices, rebuilt only when
+        # a parameter changes: acting at batch 1 then costs a few small GEMMs, not a module tree's calls
+        params = _frozen(self, "params", (), lambda: tuple(self.parameters()))
+        return _frozen(self, "plan", params, self._build_plan)
+
+    def _build_plan(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        steps = [layer.frozen_forward_t() for layer in self.network]
+
+        def plan(h: torch.Tensor) -> torch.Tensor:
+            for step in steps:
+                h = step(h)
+            return h
+
+        return plan
 
     def prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """Negative log prior up to a constant (see :mod:`rpp.nn.priors` for what is included)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import threading
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import torch
 import torch.nn.functional as F
@@ -173,6 +173,15 @@ class EquivariantLinear(nn.Module):
         bias = self.bias()
         w = self.weight()
         return w @ xt if bias is None else torch.addmm(bias.unsqueeze(1), w, xt)
+
+    def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """:meth:`forward_t` with this moment's dense weight and bias bound in: a plain function of
+        the activations that no later parameter change reaches (for :func:`frozen_weights` blocks)."""
+        w, bias = self.weight().detach(), self.bias()
+        if bias is None:
+            return lambda xt: w @ xt
+        b = bias.detach().unsqueeze(1)
+        return lambda xt: torch.addmm(b, w, xt)
 
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""

@@ -240,6 +240,8 @@ class EnvSymmetry:
         object.__setattr__(self, "_action_index", aidx)
         object.__setattr__(self, "_action_inverse", np.argsort(aidx))
         object.__setattr__(self, "_torch_index", {})
+        object.__setattr__(self, "_identity", {name: bool((getattr(self, name) == np.arange(len(getattr(self, name)))).all())
+                                               for name in ("_state_index", "_action_index", "_action_inverse")})
 
     def _index(self, name: str, like):
         """The index array ``name`` for numpy, or as a (cached) LongTensor on ``like``'s device."""
@@ -251,6 +253,15 @@ class EnvSymmetry:
         if t is None:
             t = self._torch_index[key] = torch.as_tensor(arr, device=like.device)
         return t
+
+    def _take(self, name: str, x):
+        """``x[..., index]`` for the index array ``name``; a torch tensor in the identity layout is
+        returned as is (acting at batch 1 pays for every copy)."""
+        if not isinstance(x, torch.Tensor):
+            return x[..., getattr(self, name)]
+        if self._identity[name]:
+            return x
+        return x.index_select(-1, self._index(name, x))
 
     # ---- sizes ----
     @property
@@ -276,7 +287,8 @@ class EnvSymmetry:
     def features(self, obs):
         """State features (..., state_dim) from raw v5 observations (..., obs_dim) (or the env's
         default full observation, whose first obs_dim entries are these). numpy in -> numpy out,
-        torch in -> torch out (same dtype for floating inputs)."""
+        torch in -> torch out (same dtype for floating inputs; where the layout is the observation's own,
+        a view of it)."""
         is_t = isinstance(obs, torch.Tensor)
         x = obs if is_t else np.asarray(obs)
         if not (x.dtype.is_floating_point if is_t else np.issubdtype(x.dtype, np.floating)):
@@ -290,7 +302,7 @@ class EnvSymmetry:
         if self.root == "matrix":
             cat = torch.cat if is_t else np.concatenate
             x = cat([x[..., :1], quat_to_matrix(x[..., 1:5]), x[..., 5:]], -1)
-        return x[..., self._index("_state_index", x)]
+        return self._take("_state_index", x)
 
     def obs_from_features(self, f):
         """Inverse of :meth:`features` (the quaternion is returned with w >= 0; q and -q are the same
@@ -309,11 +321,11 @@ class EnvSymmetry:
     # ---- actions ----
     def actions_from_env(self, a):
         """Env action order -> the rep's action layout (``a[..., action_index]``). numpy or torch."""
-        return a[..., self._index("_action_index", a)]
+        return self._take("_action_index", a)
 
     def actions_to_env(self, a):
         """The rep's action layout -> env action order. numpy or torch."""
-        return a[..., self._index("_action_inverse", a)]
+        return self._take("_action_inverse", a)
 
     # ---- group elements and their action on raw states ----
     def check_elements(self, rotations: int = 3, seed: int = 0) -> list[tuple[str, torch.Tensor]]:
