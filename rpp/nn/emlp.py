@@ -147,7 +147,8 @@ class EMLP(nn.Module):
         # the batch without transposing any activation (one transpose in, one out)
         lead = x.shape[:-1]
         h = x.reshape(-1, x.shape[-1]).t()
-        if frozen_active() and not torch.is_grad_enabled() and not torch.compiler.is_compiling():
+        # is_compiling first: a compiled graph must not guard on frozen_weights' thread-local depth
+        if not torch.compiler.is_compiling() and frozen_active() and not torch.is_grad_enabled():
             h = self._frozen_plan()(h)
         else:
             for layer in self.network:
