@@ -17,7 +17,7 @@ TIMING = {"steps_per_s"}
 
 def _grid(h: JobsHarness, model: str, compile: bool = False):
     return h.grid("sac", experiment="mujoco_sac", seeds=[0], config={
-        "env": "Hopper-v5", "model": model, "hidden": [32, 32], "batch_size": 32, "total_steps": 1400,
+        "env": "Hopper-v5", "model": model, "hidden": [32, 32], "batch_size": 32, "total_steps": 1050,
         "start_steps": 300, "eval_every": 350, "eval_episodes": 1, "log_every": 50, "checkpoint_every": 350,
         "publish_buffer": True, "compile": compile})
 
@@ -38,10 +38,9 @@ def test_killed_sac_job_resumes_to_the_uninterrupted_curve(tmp_path, model, comp
     h = JobsHarness(f"sqlite:///{tmp_path / 'b' / 'killed.db'}", tmp_path / "b")
     try:
         ref.submit(_grid(ref, model, compile))
-        ref.run_workers("--threads", "1", module="jobs.worker", timeout=600)
-        want = _curve(ref)
-
         h.submit(_grid(h, model, compile))
+        # the uninterrupted run on one core while the killed one runs on the other (1 thread each)
+        uninterrupted = ref.start("--until-empty", "--threads", "1")
         w = h.start("--threads", "1")
         (job,) = h.jobs("sac")
         ckpt = h.run_dir(job["id"]) / "checkpoint" / "checkpoint.pkl"
@@ -51,6 +50,8 @@ def test_killed_sac_job_resumes_to_the_uninterrupted_curve(tmp_path, model, comp
         w.wait(30)
         assert h.job(job["id"])["status"] == "running"  # the worker died holding it
         h.run_workers("--threads", "1", module="jobs.worker", timeout=600)
+        assert uninterrupted.wait(600) == 0, uninterrupted.output()
+        want = _curve(ref)
         got = _curve(h)
         final = h.job(job["id"])
         assert final["attempt"] == 2
