@@ -123,6 +123,8 @@ class GatedNonlinearity(nn.Module):
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` on features-first activations ``(gated(rep).size(), batch)``."""
+        if self._self_gated:  # x sigmoid(x) as one op (and one in the backward)
+            return torch.nn.functional.silu(xt)
         # a split, not a slice: its backward concatenates instead of filling a zero buffer per slice
         _, v = torch.split(xt, [self.num_gates, self.size])
         return v * torch.sigmoid(self._gate_values(xt, 0))
@@ -170,6 +172,8 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         return self.forward_t(x.reshape(-1, x.shape[-1]).t()).t().reshape(*x.shape[:-1], self.size)
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        if self._self_gated:  # every component gates itself: v (s + g s) = swish(v) (1 + g), three ops
+            return torch.nn.functional.silu(xt) * (1.0 + self.weight_basic).unsqueeze(1)
         # v * (sigmoid(gate) + g * sigmoid(v)): one sigmoid serves both paths (scalars gate themselves),
         # cheaper than a separate swish under double backward
         s = torch.sigmoid(xt)
