@@ -240,8 +240,9 @@ class EnvSymmetry:
         object.__setattr__(self, "_action_index", aidx)
         object.__setattr__(self, "_action_inverse", np.argsort(aidx))
         object.__setattr__(self, "_torch_index", {})
-        object.__setattr__(self, "_identity", {name: bool((getattr(self, name) == np.arange(len(getattr(self, name)))).all())
-                                               for name in ("_state_index", "_action_index", "_action_inverse")})
+        names = ("_state_index", "_action_index", "_action_inverse")
+        object.__setattr__(self, "_identity", {n: bool((getattr(self, n) == np.arange(len(getattr(self, n)))).all())
+                                               for n in names})
 
     def _index(self, name: str, like):
         """The index array ``name`` for numpy, or as a (cached) LongTensor on ``like``'s device."""
