@@ -130,11 +130,8 @@ class GatedNonlinearity(nn.Module):
         return v * torch.sigmoid(self._gate_values(xt, 0))
 
     def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
-        """:meth:`forward_t` as a plain function (this moment's parameters bound in)."""
-        ng, size, gates = self.num_gates, self.size, None if self._self_gated else self.gates
-        if gates is None:
-            return torch.nn.functional.silu
-        return lambda xt: xt[ng:] * torch.sigmoid(xt.index_select(0, gates))
+        """:meth:`forward_t` as a plain function (no parameters to bind: the method itself)."""
+        return self.forward_t
 
     def extra_repr(self) -> str:
         return f"size={self.size}, gates={self.num_gates}"
@@ -182,19 +179,11 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         return v * torch.addcmul(self._gate_values(s, 0), self.weight_basic.unsqueeze(1), s_v)
 
     def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
-        """:meth:`forward_t` as a plain function (this moment's gains bound in)."""
-        ng, size = self.num_gates, self.size
-        g = self.weight_basic.detach().unsqueeze(1)
-        if self._self_gated:  # v * (s + g s) = swish(v) (1 + g)
-            gain = 1.0 + g
-            return lambda xt: torch.nn.functional.silu(xt).mul_(gain)
-        gates = self.gates
-
-        def general(xt: torch.Tensor) -> torch.Tensor:
-            s = torch.sigmoid(xt)
-            return xt[ng:] * torch.addcmul(s.index_select(0, gates), g, s[ng:])
-
-        return general
+        """:meth:`forward_t` as a plain function; self-gated, with this moment's ``1 + g`` bound in."""
+        if not self._self_gated:
+            return self.forward_t
+        gain = (1.0 + self.weight_basic.detach()).unsqueeze(1)
+        return lambda xt: torch.nn.functional.silu(xt).mul_(gain)
 
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""

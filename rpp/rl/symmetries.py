@@ -240,9 +240,8 @@ class EnvSymmetry:
         object.__setattr__(self, "_action_index", aidx)
         object.__setattr__(self, "_action_inverse", np.argsort(aidx))
         object.__setattr__(self, "_torch_index", {})
-        names = ("_state_index", "_action_index", "_action_inverse")
-        object.__setattr__(self, "_identity", {n: bool((getattr(self, n) == np.arange(len(getattr(self, n)))).all())
-                                               for n in names})
+        object.__setattr__(self, "_identity", {n: np.array_equal(getattr(self, n), np.arange(len(getattr(self, n))))
+                                               for n in ("_state_index", "_action_index", "_action_inverse")})
 
     def _index(self, name: str, like):
         """The index array ``name`` for numpy, or as a (cached) LongTensor on ``like``'s device."""
