@@ -7,6 +7,8 @@ Writes, for every ``uci`` grid in the database (or the ``--grid`` ones):
   uci_test_rmse.png / .pdf   every seed's test RMSE per data set and model
 
   images_table.md / .csv  per data set (cifar10, digits) and model: test accuracy and NLL over seeds
+  <grid>_selected.md / .csv  for a prior sweep with held-out rows (val_fraction > 0): per seed the cell with
+                          the lowest validation RMSE, its test RMSE beside conv and MLP of the same setting
   <grid>.png / .pdf / .csv  for a grid sweeping the two paths' weight decays (conv_wd x basic_wd, e.g.
                           uci_prior_sweep): RPP's test RMSE heat map and against the free path's prior,
                           conv and MLP of the same data set and standardisation as references
@@ -144,6 +146,48 @@ def sweep_table(jobs: pd.DataFrame) -> pd.DataFrame:
     return sweep_grid(sweep_frame(jobs), "conv_wd", "basic_wd", "conv_wd / basic_wd")
 
 
+def selected(jobs: pd.DataFrame) -> pd.DataFrame:
+    """Per seed, the RPP cell of a prior sweep with the lowest final ``val_rmse`` (the held-out training
+    rows; the test rows play no part): one row per seed with its decays, val and test metrics."""
+    done = uci_jobs(jobs, sweeps=True)
+    if done.empty or "summary.val_rmse" not in done:
+        return pd.DataFrame()
+    done = done[(done.model == "rpp") & done["summary.val_rmse"].notna()]
+    if done.empty:
+        return pd.DataFrame()
+    best = done.loc[done.groupby("seed")["summary.val_rmse"].idxmin()]
+    return best[["seed", "conv_wd", "basic_wd", "summary.val_rmse", "summary.test_rmse", "summary.test_nll"]]
+
+
+def selected_table(sweep: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
+    """RPP with its two decays chosen per seed on held-out rows (:func:`selected` of ``sweep``) beside
+    the conv, MLP and RPP-at-the-original's-decays rows of ``refs`` (a grid of the same data, split and
+    held-out rows): test RMSE and NLL over seeds, the lowest mean RMSE in bold."""
+    pick = selected(sweep)
+    ref = uci_jobs(refs)
+    rows = []
+    for m, label in MODELS:
+        a = ref[ref.model == m] if not ref.empty else ref
+        if a.empty:
+            continue
+        priors = "none" if m != "rpp" else ", ".join(sorted({f"({c:g}, {b:g})" for c, b in zip(a.conv_wd, a.basic_wd)}))
+        rows.append({"model": label if m != "rpp" else f"{label}, the original's decays", "decays (conv, FC)": priors,
+                     "_mean": a["summary.test_rmse"].mean(), "test RMSE": spread(a["summary.test_rmse"], 3),
+                     "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())})
+    if not pick.empty:
+        chosen = pick.groupby(["conv_wd", "basic_wd"]).size().sort_values(ascending=False)
+        rows.append({"model": f"{MODELS[2][1]}, decays chosen on held-out rows",
+                     "decays (conv, FC)": ", ".join(f"({c:g}, {b:g}) x{n}" for (c, b), n in chosen.items()),
+                     "_mean": pick["summary.test_rmse"].mean(), "test RMSE": spread(pick["summary.test_rmse"], 3),
+                     "test NLL": spread(pick["summary.test_nll"], 3, bounds=False), "seeds": str(pick.seed.nunique())})
+    out = pd.DataFrame(rows)
+    if out.empty:
+        return out
+    best = out["_mean"].idxmin()
+    out.loc[best, "test RMSE"] = f"**{out.loc[best, 'test RMSE']}**"
+    return out.drop(columns="_mean")
+
+
 def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
     """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
     written = []
@@ -159,6 +203,11 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
                 for m, label in MODELS[:2] if (ref.model == m).any()}
         frame.to_csv(out / f"{grid}.csv", index=False)
         written.append(out / f"{grid}.csv")
+        if not selected(d).empty:
+            pick = selected_table(d, ref)
+            (out / f"{grid}_selected.md").write_text(markdown(pick))
+            selected(d).rename(columns=lambda c: c.removeprefix("summary.")).to_csv(out / f"{grid}_selected.csv", index=False)
+            written += [out / f"{grid}_selected.md", out / f"{grid}_selected.csv"]
         wd = "(weight decay; prior variance 1 / (2 n wd))"
         written += prior_sweep_figure(frame, refs, f"{ds} ({st}): RPP's two priors", "test RMSE", out / grid,
                                       rows=("conv_wd", f"conv path {wd}"), cols=("basic_wd", f"fully connected path {wd}"),
@@ -197,6 +246,11 @@ def _register() -> None:
              "UCI pipeline on diabetes with the NLL's noise fitted on 15% held-out training rows")
     register("uci_prior_sweep", ("uci_prior_sweep",), lambda j: sweep_table(j["uci_prior_sweep"]),
              "RPP's two path priors on z-scored diabetes: test RMSE over conv_wd x basic_wd")
+    register("uci_prior_sweep_heldout", ("uci_prior_sweep_heldout",), lambda j: sweep_table(j["uci_prior_sweep_heldout"]),
+             "RPP's two path priors on diabetes's raw target, 15% of the training rows held out: test RMSE")
+    register("uci_selected", ("uci_prior_sweep_heldout", "uci_diabetes_heldout"),
+             lambda j: selected_table(j["uci_prior_sweep_heldout"], j["uci_diabetes_heldout"]),
+             "diabetes, raw target: RPP with its decays chosen per seed on held-out rows against conv and MLP")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),
              "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")
 

@@ -138,3 +138,65 @@ def test_table_keeps_each_setting_apart():
     assert n.loc[("diabetes", "rpp"), "rmse_mean"] == 1.5
     assert n.loc[("diabetes (zscore, NLL noise on 15% held out)", "conv"), "rmse_mean"] == 113.5
     assert (n.n == 2).all()
+
+
+def _sweep_jobs():
+    """A raw-target prior sweep with held-out rows (3 seeds x 2 x 2 decays) and its reference grid, where
+    the cell best on the test rows, (1, 1), is never the best on the held-out ones."""
+    import pandas as pd
+
+    common = {"experiment": "uci", "status": "done", "dataset": "diabetes", "standardize": "none",
+              "val_fraction": 0.15, "epochs": 5}
+    val = {(1e-4, 1e-2): 60.0, (1e-4, 100.0): 50.0, (1.0, 1e-2): 55.0, (1.0, 1.0): 58.0}
+    test = {(1e-4, 1e-2): 64.0, (1e-4, 100.0): 57.0, (1.0, 1e-2): 62.0, (1.0, 1.0): 40.0}
+    rows = []
+    for seed in (0, 1, 2):
+        for (cw, bw), v in val.items():
+            # seed 2 prefers (1, 1e-2) on its held-out rows
+            vv = v - 10.0 if (seed == 2 and (cw, bw) == (1.0, 1e-2)) else v
+            rows.append({**common, "grid": "sweep", "model": "rpp", "seed": seed, "conv_wd": cw, "basic_wd": bw,
+                         "summary.val_rmse": vv + seed, "summary.test_rmse": test[(cw, bw)] + seed,
+                         "summary.test_nll": 5.0})
+        for m, t in (("conv", 56.0), ("mlp", 61.0), ("rpp", 64.0)):
+            rows.append({**common, "grid": "ref", "model": m, "seed": seed, "conv_wd": 1e-4, "basic_wd": 1e-2,
+                         "summary.val_rmse": 0.0, "summary.test_rmse": t + seed, "summary.test_nll": 5.5})
+    jobs = pd.DataFrame(rows)
+    return jobs[jobs.grid == "sweep"], jobs[jobs.grid == "ref"]
+
+
+def test_decays_chosen_on_held_out_rows_not_test():
+    """uci_selected: per seed the sweep's cell with the lowest val_rmse, whatever the test rows say; the
+    reference grid's conv, MLP and RPP (at the original's decays) beside it, the lowest mean in bold."""
+    from analysis.images_uci import selected, selected_table
+
+    sweep, ref = _sweep_jobs()
+    pick = selected(sweep).set_index("seed")
+    assert list(zip(pick.conv_wd, pick.basic_wd)) == [(1e-4, 100.0), (1e-4, 100.0), (1.0, 1e-2)]
+    assert list(pick["summary.test_rmse"]) == [57.0, 58.0, 64.0]
+    t = selected_table(sweep, ref)
+    assert list(t.model) == ["conv", "MLP", "RPP (conv + FC), the original's decays",
+                             "RPP (conv + FC), decays chosen on held-out rows"]
+    assert t["decays (conv, FC)"].iloc[3] == "(0.0001, 100) x2, (1, 0.01) x1"
+    assert t["decays (conv, FC)"].iloc[2] == "(0.0001, 0.01)"
+    assert t["test RMSE"].iloc[0].startswith("**57 ± 1")  # conv (57 mean) beats the chosen RPP (59.7)
+    assert t["test RMSE"].iloc[3].startswith("59.7 ± ") and (t.seeds == "3").all()
+    assert sum("**" in v for v in t["test RMSE"]) == 1
+    # a sweep without held-out rows has nothing to choose on
+    assert selected(sweep.drop(columns="summary.val_rmse")).empty
+
+
+def test_sweep_outputs_include_the_selection(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas as pd
+
+    from analysis.images_uci import sweep_figures
+
+    sweep, ref = _sweep_jobs()
+    written = {p.name for p in sweep_figures(pd.concat([sweep, ref]), tmp_path)}
+    assert {"sweep.csv", "sweep.png", "sweep_selected.md", "sweep_selected.csv"} <= written
+    md = (tmp_path / "sweep_selected.md").read_text()
+    assert "decays chosen on held-out rows" in md and "**57 ± 1" in md
+    csv = pd.read_csv(tmp_path / "sweep_selected.csv")
+    assert list(csv.columns) == ["seed", "conv_wd", "basic_wd", "val_rmse", "test_rmse", "test_nll"] and len(csv) == 3
