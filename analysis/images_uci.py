@@ -35,37 +35,47 @@ from .frames import markdown, spread, sweep_grid
 MODELS = [("conv", "conv"), ("mlp", "MLP"), ("rpp", "RPP (conv + FC)")]
 
 
+def sweep_grids(done: pd.DataFrame) -> set[str]:
+    """The grids of ``done`` that sweep a model's weight decays (conv_wd, basic_wd): their rows are not one
+    model each, so they get their own figures and the held-out selection, not rows of the main table."""
+    if done.empty or "conv_wd" not in done:
+        return set()
+    varied = done.groupby(["grid", "model"])[["conv_wd", "basic_wd"]].nunique().max(axis=1)
+    return set(varied[varied > 1].index.get_level_values("grid"))
+
+
 def uci_jobs(jobs: pd.DataFrame, sweeps: bool = False) -> pd.DataFrame:
-    """The finished uci jobs; without ``sweeps``, less the grids that sweep RPP's two weight decays (their
-    RPP rows are not one model: they get their own figure)."""
+    """The finished uci jobs; without ``sweeps``, less the grids that sweep the weight decays
+    (:func:`sweep_grids`)."""
     done = jobs[(jobs.experiment == "uci") & (jobs.status == "done")] if not jobs.empty else jobs
-    if sweeps or done.empty or "conv_wd" not in done:
+    if sweeps:
         return done
-    rpp = done[done.model == "rpp"]
-    varied = rpp.groupby("grid")[["conv_wd", "basic_wd"]].nunique().max(axis=1)
-    return done[~done.grid.isin(varied[varied > 1].index)]
+    return done[~done.grid.isin(sweep_grids(done))]
 
 
 def _column(frame: pd.DataFrame, name: str, default) -> pd.Series:
     return frame[name].fillna(default) if name in frame else pd.Series(default, index=frame.index)
 
 
-def _label(dataset: str, standardize: str, val_fraction: float) -> str:
+def _label(dataset: str, standardize: str, val_fraction: float, baseline_decay: bool = False) -> str:
     """``diabetes``, ``diabetes (zscore)``, ``diabetes (zscore, NLL noise on 15% held out)``."""
     parts = [standardize] if standardize != "none" else []
     if val_fraction:
         parts.append(f"NLL noise on {val_fraction:.0%} held out")
+    if baseline_decay:
+        parts.append("baselines decayed")
     return f"{dataset} ({', '.join(parts)})" if parts else dataset
 
 
-def labelled(done: pd.DataFrame) -> pd.DataFrame:
+def labelled(done: pd.DataFrame, baseline_decay: bool = True) -> pd.DataFrame:
     """``done`` with ``dataset`` naming the setting too (standardisation, held-out noise fit): one block of
     rows, one figure panel and one CSV group per setting."""
     if done.empty:
         return done
-    return done.assign(dataset=[_label(ds, st, vf) for ds, st, vf in
+    return done.assign(dataset=[_label(ds, st, vf, bool(bd)) for ds, st, vf, bd in
                                 zip(done.dataset, _column(done, "standardize", "none"),
-                                    _column(done, "val_fraction", 0.0))])
+                                    _column(done, "val_fraction", 0.0),
+                                    _column(done, "baseline_decay", False) & baseline_decay)])
 
 
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -147,39 +157,48 @@ def sweep_table(jobs: pd.DataFrame) -> pd.DataFrame:
 
 
 def selected(jobs: pd.DataFrame) -> pd.DataFrame:
-    """Per seed, the RPP cell of a prior sweep with the lowest final ``val_rmse`` (the held-out training
-    rows; the test rows play no part): one row per seed with its decays, val and test metrics."""
+    """Per model and seed, the weight decays of a sweep grid (:func:`sweep_grids`) with the lowest final
+    ``val_rmse`` (the held-out training rows; the test rows play no part): one row per (model, seed)
+    with its decays, val and test metrics."""
     done = uci_jobs(jobs, sweeps=True)
     if done.empty or "summary.val_rmse" not in done:
         return pd.DataFrame()
-    done = done[(done.model == "rpp") & done["summary.val_rmse"].notna()]
+    done = done[done.grid.isin(sweep_grids(done)) & done["summary.val_rmse"].notna()]
     if done.empty:
         return pd.DataFrame()
-    best = done.loc[done.groupby("seed")["summary.val_rmse"].idxmin()]
-    return best[["seed", "conv_wd", "basic_wd", "summary.val_rmse", "summary.test_rmse", "summary.test_nll"]]
+    best = done.loc[done.groupby(["model", "seed"])["summary.val_rmse"].idxmin()]
+    return best[["model", "seed", "conv_wd", "basic_wd", "summary.val_rmse", "summary.test_rmse",
+                 "summary.test_nll"]].reset_index(drop=True)
 
 
-def selected_table(sweep: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
-    """RPP with its two decays chosen per seed on held-out rows (:func:`selected` of ``sweep``) beside
-    the conv, MLP and RPP-at-the-original's-decays rows of ``refs`` (a grid of the same data, split and
-    held-out rows): test RMSE and NLL over seeds, the lowest mean RMSE in bold."""
-    pick = selected(sweep)
-    ref = uci_jobs(refs)
+def _decays(model: str, conv_wd, basic_wd) -> str:
+    return {"conv": f"{conv_wd:g}, -", "mlp": f"-, {basic_wd:g}"}.get(model, f"{conv_wd:g}, {basic_wd:g}")
+
+
+def selected_table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """One setting's models as run (the grids with fixed decays: conv, MLP, RPP at the original's decays)
+    and with their decays chosen per seed on held-out rows (:func:`selected` of the sweep grids): test
+    RMSE and NLL over seeds, the decays (conv, FC) used, the lowest mean RMSE in bold."""
+    fixed, pick = uci_jobs(jobs), selected(jobs)
     rows = []
     for m, label in MODELS:
-        a = ref[ref.model == m] if not ref.empty else ref
+        a = fixed[fixed.model == m] if not fixed.empty else fixed
         if a.empty:
             continue
-        priors = "none" if m != "rpp" else ", ".join(sorted({f"({c:g}, {b:g})" for c, b in zip(a.conv_wd, a.basic_wd)}))
-        rows.append({"model": label if m != "rpp" else f"{label}, the original's decays", "decays (conv, FC)": priors,
+        decayed = m == "rpp" or bool(_column(a, "baseline_decay", False).any())
+        rows.append({"model": label, "decays": "fixed", "decays (conv, FC)": ", ".join(sorted(
+            {f"({_decays(m, c, b)})" for c, b in zip(a.conv_wd, a.basic_wd)})) if decayed else "none",
+            "_mean": a["summary.test_rmse"].mean(), "test RMSE": spread(a["summary.test_rmse"], 3),
+            "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())})
+    for m, label in MODELS:
+        a = pick[pick.model == m] if not pick.empty else pick
+        if a.empty:
+            continue
+        chosen = a.groupby(["conv_wd", "basic_wd"]).size().sort_values(ascending=False, kind="stable")
+        rows.append({"model": label, "decays": "chosen on held-out rows",
+                     "decays (conv, FC)": ", ".join(f"({_decays(m, c, b)}) x{n}" for (c, b), n in chosen.items()),
                      "_mean": a["summary.test_rmse"].mean(), "test RMSE": spread(a["summary.test_rmse"], 3),
                      "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())})
-    if not pick.empty:
-        chosen = pick.groupby(["conv_wd", "basic_wd"]).size().sort_values(ascending=False)
-        rows.append({"model": f"{MODELS[2][1]}, decays chosen on held-out rows",
-                     "decays (conv, FC)": ", ".join(f"({c:g}, {b:g}) x{n}" for (c, b), n in chosen.items()),
-                     "_mean": pick["summary.test_rmse"].mean(), "test RMSE": spread(pick["summary.test_rmse"], 3),
-                     "test NLL": spread(pick["summary.test_nll"], 3, bounds=False), "seeds": str(pick.seed.nunique())})
     out = pd.DataFrame(rows)
     if out.empty:
         return out
@@ -192,21 +211,22 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
     """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
     written = []
     done = uci_jobs(jobs, sweeps=True)
-    lab = labelled(done)  # a sweep's references: the same data set and setting, from the other grids
+    lab = labelled(done, baseline_decay=False)  # a sweep's references: the same setting, the other grids
     for grid, d in done.groupby("grid") if not done.empty else ():
         frame = sweep_frame(d)
         if frame.empty:
             continue
         ds, st = d.dataset.iloc[0], d.standardize.iloc[0] if "standardize" in d else "none"
         ref = lab[(lab.dataset == lab.loc[d.index[0], "dataset"]) & (lab.grid != grid)]
-        refs = {f"{label} (mean)": ref.loc[ref.model == m, "summary.test_rmse"].mean()
-                for m, label in MODELS[:2] if (ref.model == m).any()}
+        fixed = uci_jobs(ref)
+        refs = {f"{label} (mean)": fixed.loc[fixed.model == m, "summary.test_rmse"].mean()
+                for m, label in MODELS[:2] if (fixed.model == m).any()}
         frame.to_csv(out / f"{grid}.csv", index=False)
         written.append(out / f"{grid}.csv")
-        if not selected(d).empty:
-            pick = selected_table(d, ref)
-            (out / f"{grid}_selected.md").write_text(markdown(pick))
-            selected(d).rename(columns=lambda c: c.removeprefix("summary.")).to_csv(out / f"{grid}_selected.csv", index=False)
+        if not selected(d).empty:  # with the setting's other grids: fixed models and tuned baselines
+            both = pd.concat([done.loc[d.index], done.loc[ref.index]])
+            (out / f"{grid}_selected.md").write_text(markdown(selected_table(both)))
+            selected(both).rename(columns=lambda c: c.removeprefix("summary.")).to_csv(out / f"{grid}_selected.csv", index=False)
             written += [out / f"{grid}_selected.md", out / f"{grid}_selected.csv"]
         wd = "(weight decay; prior variance 1 / (2 n wd))"
         written += prior_sweep_figure(frame, refs, f"{ds} ({st}): RPP's two priors", "test RMSE", out / grid,
@@ -248,9 +268,9 @@ def _register() -> None:
              "RPP's two path priors on z-scored diabetes: test RMSE over conv_wd x basic_wd")
     register("uci_prior_sweep_heldout", ("uci_prior_sweep_heldout",), lambda j: sweep_table(j["uci_prior_sweep_heldout"]),
              "RPP's two path priors on diabetes's raw target, 15% of the training rows held out: test RMSE")
-    register("uci_selected", ("uci_prior_sweep_heldout", "uci_diabetes_heldout"),
-             lambda j: selected_table(j["uci_prior_sweep_heldout"], j["uci_diabetes_heldout"]),
-             "diabetes, raw target: RPP with its decays chosen per seed on held-out rows against conv and MLP")
+    held_out = ("uci_diabetes_heldout", "uci_prior_sweep_heldout", "uci_baselines_heldout")
+    register("uci_selected", held_out, lambda j: selected_table(pd.concat([j[g] for g in held_out])),
+             "diabetes, raw target: each model's decays as run and as chosen per seed on held-out rows")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),
              "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")
 

@@ -141,8 +141,9 @@ def test_table_keeps_each_setting_apart():
 
 
 def _sweep_jobs():
-    """A raw-target prior sweep with held-out rows (3 seeds x 2 x 2 decays) and its reference grid, where
-    the cell best on the test rows, (1, 1), is never the best on the held-out ones."""
+    """A raw-target prior sweep with held-out rows (3 seeds x 2 x 2 decays), a conv decay sweep (tuned
+    baselines) and the fixed-decay grid, where the RPP cell best on the test rows, (1, 1), is never the
+    best on the held-out ones."""
     import pandas as pd
 
     common = {"experiment": "uci", "status": "done", "dataset": "diabetes", "standardize": "none",
@@ -157,32 +158,44 @@ def _sweep_jobs():
             rows.append({**common, "grid": "sweep", "model": "rpp", "seed": seed, "conv_wd": cw, "basic_wd": bw,
                          "summary.val_rmse": vv + seed, "summary.test_rmse": test[(cw, bw)] + seed,
                          "summary.test_nll": 5.0})
+        for cw, v, t in ((1e-4, 58.0, 56.0), (1.0, 54.0, 60.0)):  # conv: the held-out rows prefer decay 1
+            rows.append({**common, "grid": "baselines", "model": "conv", "seed": seed, "conv_wd": cw, "basic_wd": 1e-2,
+                         "baseline_decay": True, "summary.val_rmse": v, "summary.test_rmse": t + seed,
+                         "summary.test_nll": 5.2})
         for m, t in (("conv", 56.0), ("mlp", 61.0), ("rpp", 64.0)):
             rows.append({**common, "grid": "ref", "model": m, "seed": seed, "conv_wd": 1e-4, "basic_wd": 1e-2,
-                         "summary.val_rmse": 0.0, "summary.test_rmse": t + seed, "summary.test_nll": 5.5})
-    jobs = pd.DataFrame(rows)
-    return jobs[jobs.grid == "sweep"], jobs[jobs.grid == "ref"]
+                         "baseline_decay": False, "summary.val_rmse": 0.0, "summary.test_rmse": t + seed,
+                         "summary.test_nll": 5.5})
+    return pd.DataFrame(rows)
 
 
 def test_decays_chosen_on_held_out_rows_not_test():
-    """uci_selected: per seed the sweep's cell with the lowest val_rmse, whatever the test rows say; the
-    reference grid's conv, MLP and RPP (at the original's decays) beside it, the lowest mean in bold."""
-    from analysis.images_uci import selected, selected_table
+    """uci_selected: per model and seed the sweep's decays with the lowest val_rmse, whatever the test
+    rows say; the fixed-decay grid's conv, MLP and RPP beside them, the lowest mean in bold; the sweep
+    grids (RPP's and the tuned baselines') stay out of the main table."""
+    from analysis.images_uci import selected, selected_table, sweep_grids, table
 
-    sweep, ref = _sweep_jobs()
-    pick = selected(sweep).set_index("seed")
-    assert list(zip(pick.conv_wd, pick.basic_wd)) == [(1e-4, 100.0), (1e-4, 100.0), (1.0, 1e-2)]
-    assert list(pick["summary.test_rmse"]) == [57.0, 58.0, 64.0]
-    t = selected_table(sweep, ref)
-    assert list(t.model) == ["conv", "MLP", "RPP (conv + FC), the original's decays",
-                             "RPP (conv + FC), decays chosen on held-out rows"]
-    assert t["decays (conv, FC)"].iloc[3] == "(0.0001, 100) x2, (1, 0.01) x1"
-    assert t["decays (conv, FC)"].iloc[2] == "(0.0001, 0.01)"
-    assert t["test RMSE"].iloc[0].startswith("**57 ± 1")  # conv (57 mean) beats the chosen RPP (59.7)
-    assert t["test RMSE"].iloc[3].startswith("59.7 ± ") and (t.seeds == "3").all()
+    jobs = _sweep_jobs()
+    assert sweep_grids(jobs) == {"sweep", "baselines"}
+    pick = selected(jobs)
+    rpp = pick[pick.model == "rpp"].set_index("seed")
+    assert list(zip(rpp.conv_wd, rpp.basic_wd)) == [(1e-4, 100.0), (1e-4, 100.0), (1.0, 1e-2)]
+    assert list(rpp["summary.test_rmse"]) == [57.0, 58.0, 64.0]
+    conv = pick[pick.model == "conv"]
+    assert list(conv.conv_wd) == [1.0] * 3 and list(conv["summary.test_rmse"]) == [60.0, 61.0, 62.0]
+    t = selected_table(jobs)
+    assert list(zip(t.model, t.decays)) == [("conv", "fixed"), ("MLP", "fixed"), ("RPP (conv + FC)", "fixed"),
+                                            ("conv", "chosen on held-out rows"),
+                                            ("RPP (conv + FC)", "chosen on held-out rows")]
+    assert list(t["decays (conv, FC)"]) == ["none", "none", "(0.0001, 0.01)", "(1, -) x3",
+                                            "(0.0001, 100) x2, (1, 0.01) x1"]
+    assert t["test RMSE"].iloc[0].startswith("**57 ± 1")  # the untuned conv (57) beats the chosen RPP (59.7)
+    assert t["test RMSE"].iloc[4].startswith("59.7 ± ") and (t.seeds == "3").all()
     assert sum("**" in v for v in t["test RMSE"]) == 1
+    main = table(jobs)
+    assert list(main.model) == ["conv", "MLP", "RPP (conv + FC)"] and main["test RMSE"].iloc[0].startswith("**57 ± 1")
     # a sweep without held-out rows has nothing to choose on
-    assert selected(sweep.drop(columns="summary.val_rmse")).empty
+    assert selected(jobs.drop(columns="summary.val_rmse")).empty
 
 
 def test_sweep_outputs_include_the_selection(tmp_path):
@@ -193,10 +206,32 @@ def test_sweep_outputs_include_the_selection(tmp_path):
 
     from analysis.images_uci import sweep_figures
 
-    sweep, ref = _sweep_jobs()
-    written = {p.name for p in sweep_figures(pd.concat([sweep, ref]), tmp_path)}
+    written = {p.name for p in sweep_figures(_sweep_jobs(), tmp_path)}
     assert {"sweep.csv", "sweep.png", "sweep_selected.md", "sweep_selected.csv"} <= written
+    assert not any(n.startswith("baselines") for n in written)  # no RPP rows: no heat map of its own
     md = (tmp_path / "sweep_selected.md").read_text()
-    assert "decays chosen on held-out rows" in md and "**57 ± 1" in md
+    assert "chosen on held-out rows" in md and "**57 ± 1" in md and "(1, -) x3" in md
     csv = pd.read_csv(tmp_path / "sweep_selected.csv")
-    assert list(csv.columns) == ["seed", "conv_wd", "basic_wd", "val_rmse", "test_rmse", "test_nll"] and len(csv) == 3
+    assert list(csv.columns) == ["model", "seed", "conv_wd", "basic_wd", "val_rmse", "test_rmse", "test_nll"]
+    assert len(csv) == 6
+
+
+@pytest.mark.parametrize("model", ["conv", "mlp"])
+def test_baseline_decay_puts_the_decay_on_the_baselines_one_path(model):
+    """baseline_decay: the conv model's convolutions get conv_wd, the MLP's layers basic_wd; without it
+    (the original, and every job before the option) the baselines carry no prior."""
+    import torch
+
+    from rpp.experiments.uci import build_net
+
+    exp = get("uci")
+    cfg = exp.validate({"model": model, "ch": 4, "num_layers": 2, "conv_wd": 1.0, "basic_wd": 3.0})
+    flat = build_net(model, (4, 4), cfg, 100, torch.device("cpu"))
+    assert float(torch.as_tensor(flat.prior_penalty()).detach()) == 0.0
+    decayed = build_net(model, (4, 4), {**cfg, "baseline_decay": True}, 100, torch.device("cpu"))
+    blocks = [m for m in decayed.modules() if hasattr(m, "equiv_prior_var")]
+    assert blocks and float(decayed.prior_penalty().detach()) > 0
+    for b in blocks:
+        assert (b.equiv_prior_var is None) == (model == "mlp") and (b.basic_prior_var is None) == (model == "conv")
+    assert exp.identity(cfg) == exp.identity({**cfg, "baseline_decay": False})
+    assert exp.identity(cfg) != exp.identity({**cfg, "baseline_decay": True})

@@ -10,7 +10,8 @@ Models (``num_layers`` blocks of 32 channels, ``relu(conv(x) + linear(flatten x)
 path only for ``conv`` / ``mlp``, no batch norm or pooling, then a linear head; the code's 4 blocks,
 where the appendix says 3): rpp's paths carry the original's weight decays (conv 1e-4, basic 1e-2,
 converted with ``prior_var_from_wd`` at the training-set size), the baselines are unregularised, as
-there. Adam, cosine schedule per epoch (the original stepped its cosine per batch, which made the rate
+there (``baseline_decay: true`` gives the conv model ``conv_wd`` and the MLP ``basic_wd``, to tune them
+as RPP's decays are tuned). Adam, cosine schedule per epoch (the original stepped its cosine per batch, which made the rate
 periodic on data sets of several batches), MSE loss.
 
 Data (no downloads): ``<data_dir>/<name>/<name>.mat`` with a ``data`` array (the common UCI regression
@@ -108,13 +109,13 @@ def build_net(model: str, shape: tuple[int, int], cfg: dict, n_train: int, devic
     def var(wd):
         return prior_var_from_wd(wd, n_train) if wd > 0 else None
 
-    rpp = model == "rpp"
+    decayed = model == "rpp" or cfg["baseline_decay"]
     blocks: list[nn.Module] = []
     cin = 1
     for _ in range(cfg["num_layers"]):
         blocks += [RPPConv(cin, cfg["ch"], 3, shape, conv=model != "mlp", linear=model != "conv",
-                           equiv_prior_var=var(cfg["conv_wd"]) if rpp else None,
-                           basic_prior_var=var(cfg["basic_wd"]) if rpp else None), nn.ReLU()]
+                           equiv_prior_var=var(cfg["conv_wd"]) if decayed and model != "mlp" else None,
+                           basic_prior_var=var(cfg["basic_wd"]) if decayed and model != "conv" else None), nn.ReLU()]
         cin = cfg["ch"]
     net = nn.Sequential(*blocks, nn.Flatten(), nn.Linear(cfg["ch"] * shape[0] * shape[1], 1)).to(device)
 
@@ -220,6 +221,8 @@ EXPERIMENT = Experiment(
         "num_layers": Param("int", 4, "blocks (the original code's 4; the appendix says 3)", min=1),
         "conv_wd": Param("float", 1e-4, "rpp: the original's weight decay on the conv path (0: flat)", min=0),
         "basic_wd": Param("float", 1e-2, "rpp: the original's weight decay on the fully connected path", min=0),
+        "baseline_decay": Param("bool", False, "conv / mlp too: conv_wd on the conv path, basic_wd on the fully "
+                                "connected one (the original's baselines had none)", since="0.4"),
         **training_params(epochs=3000, eval_every=100, checkpoint_every=500, batch_size=500, lr=1e-3),
     },
 )
