@@ -178,8 +178,14 @@ def _decays(model: str, conv_wd, basic_wd) -> str:
 def selected_table(jobs: pd.DataFrame) -> pd.DataFrame:
     """One setting's models as run (the grids with fixed decays: conv, MLP, RPP at the original's decays)
     and with their decays chosen per seed on held-out rows (:func:`selected` of the sweep grids): test
-    RMSE and NLL over seeds, the decays (conv, FC) used, the lowest mean RMSE in bold."""
-    fixed, pick = uci_jobs(jobs), selected(jobs)
+    RMSE and NLL over seeds, the decays (conv, FC) used, the lowest mean RMSE in bold. Fixed-decay rows
+    of other settings (e.g. z-scored runs of the same grid) are left out."""
+    done, pick = uci_jobs(jobs, sweeps=True), selected(jobs)
+    lab = labelled(done, baseline_decay=False).dataset
+    settings = set(lab[done.grid.isin(sweep_grids(done))]) if not done.empty else set()
+    if len(settings) > 1:
+        raise ValueError(f"one setting per selection table, got {sorted(settings)}")
+    fixed = uci_jobs(done[lab.isin(settings)]) if settings else uci_jobs(done)  # the sweep's setting only
     rows = []
     for m, label in MODELS:
         a = fixed[fixed.model == m] if not fixed.empty else fixed

@@ -166,6 +166,10 @@ def _sweep_jobs():
             rows.append({**common, "grid": "ref", "model": m, "seed": seed, "conv_wd": 1e-4, "basic_wd": 1e-2,
                          "baseline_decay": False, "summary.val_rmse": 0.0, "summary.test_rmse": t + seed,
                          "summary.test_nll": 5.5})
+        # the same grid's z-scored runs: another setting, never in this selection's table
+        rows.append({**common, "grid": "ref", "model": "conv", "seed": seed, "conv_wd": 1e-4, "basic_wd": 1e-2,
+                     "standardize": "zscore", "baseline_decay": False, "summary.val_rmse": 0.0,
+                     "summary.test_rmse": 1.0, "summary.test_nll": 1.0})
     return pd.DataFrame(rows)
 
 
@@ -192,8 +196,11 @@ def test_decays_chosen_on_held_out_rows_not_test():
     assert t["test RMSE"].iloc[0].startswith("**57 ± 1")  # the untuned conv (57) beats the chosen RPP (59.7)
     assert t["test RMSE"].iloc[4].startswith("59.7 ± ") and (t.seeds == "3").all()
     assert sum("**" in v for v in t["test RMSE"]) == 1
-    main = table(jobs)
+    main = table(jobs[jobs.standardize == "none"])
     assert list(main.model) == ["conv", "MLP", "RPP (conv + FC)"] and main["test RMSE"].iloc[0].startswith("**57 ± 1")
+    with pytest.raises(ValueError, match="one setting"):
+        selected_table(jobs.assign(standardize=["zscore" if g == "baselines" else s
+                                                for g, s in zip(jobs.grid, jobs.standardize)]))
     # a sweep without held-out rows has nothing to choose on
     assert selected(jobs.drop(columns="summary.val_rmse")).empty
 
