@@ -163,7 +163,7 @@ def selected(jobs: pd.DataFrame) -> pd.DataFrame:
     done = uci_jobs(jobs, sweeps=True)
     if done.empty or "summary.val_rmse" not in done:
         return pd.DataFrame()
-    done = done[done.grid.isin(sweep_grids(done)) & done["summary.val_rmse"].notna()]
+    done = done[done.grid.isin(sweep_grids(done)) & done["summary.val_rmse"].notna()].reset_index(drop=True)
     if done.empty:
         return pd.DataFrame()
     best = done.loc[done.groupby(["model", "seed"])["summary.val_rmse"].idxmin()]
@@ -180,7 +180,7 @@ def selected_table(jobs: pd.DataFrame) -> pd.DataFrame:
     and with their decays chosen per seed on held-out rows (:func:`selected` of the sweep grids): test
     RMSE and NLL over seeds, the decays (conv, FC) used, the lowest mean RMSE in bold. Fixed-decay rows
     of other settings (e.g. z-scored runs of the same grid) are left out."""
-    done, pick = uci_jobs(jobs, sweeps=True), selected(jobs)
+    done, pick = uci_jobs(jobs, sweeps=True).reset_index(drop=True), selected(jobs)
     lab = labelled(done, baseline_decay=False).dataset
     settings = set(lab[done.grid.isin(sweep_grids(done))]) if not done.empty else set()
     if len(settings) > 1:
@@ -216,7 +216,7 @@ def selected_table(jobs: pd.DataFrame) -> pd.DataFrame:
 def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
     """A heat map per prior sweep grid (:func:`sweep_frame`), with the data set's conv and MLP as references."""
     written = []
-    done = uci_jobs(jobs, sweeps=True)
+    done = uci_jobs(jobs, sweeps=True).reset_index(drop=True)
     lab = labelled(done, baseline_decay=False)  # a sweep's references: the same setting, the other grids
     for grid, d in done.groupby("grid") if not done.empty else ():
         frame = sweep_frame(d)
@@ -275,7 +275,7 @@ def _register() -> None:
     register("uci_prior_sweep_heldout", ("uci_prior_sweep_heldout",), lambda j: sweep_table(j["uci_prior_sweep_heldout"]),
              "RPP's two path priors on diabetes's raw target, 15% of the training rows held out: test RMSE")
     held_out = ("uci_diabetes_heldout", "uci_prior_sweep_heldout", "uci_baselines_heldout")
-    register("uci_selected", held_out, lambda j: selected_table(pd.concat([j[g] for g in held_out])),
+    register("uci_selected", held_out, lambda j: selected_table(pd.concat([j[g] for g in held_out], ignore_index=True)),
              "diabetes, raw target: each model's decays as run and as chosen per seed on held-out rows")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),
              "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")

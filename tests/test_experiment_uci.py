@@ -170,7 +170,9 @@ def _sweep_jobs():
         rows.append({**common, "grid": "ref", "model": "conv", "seed": seed, "conv_wd": 1e-4, "basic_wd": 1e-2,
                      "standardize": "zscore", "baseline_decay": False, "summary.val_rmse": 0.0,
                      "summary.test_rmse": 1.0, "summary.test_nll": 1.0})
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    # as jobs.results gives them, one frame per grid, each indexed from 0: concatenated, labels repeat
+    return pd.concat([frame[frame.grid == g].reset_index(drop=True) for g in ("sweep", "baselines", "ref")])
 
 
 def test_decays_chosen_on_held_out_rows_not_test():
