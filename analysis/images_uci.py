@@ -57,11 +57,12 @@ def _column(frame: pd.DataFrame, name: str, default) -> pd.Series:
     return frame[name].fillna(default) if name in frame else pd.Series(default, index=frame.index)
 
 
-def _label(dataset: str, standardize: str, val_fraction: float, baseline_decay: bool = False) -> str:
+def _label(dataset: str, standardize: str, val_fraction: float, baseline_decay: bool = False,
+           val_rows: str = "last") -> str:
     """``diabetes``, ``diabetes (zscore)``, ``diabetes (zscore, NLL noise on 15% held out)``."""
     parts = [standardize] if standardize != "none" else []
     if val_fraction:
-        parts.append(f"NLL noise on {val_fraction:.0%} held out")
+        parts.append(f"NLL noise on {val_fraction:.0%} held out" + (" at random" if val_rows == "random" else ""))
     if baseline_decay:
         parts.append("baselines decayed")
     return f"{dataset} ({', '.join(parts)})" if parts else dataset
@@ -72,10 +73,11 @@ def labelled(done: pd.DataFrame, baseline_decay: bool = True) -> pd.DataFrame:
     rows, one figure panel and one CSV group per setting."""
     if done.empty:
         return done
-    return done.assign(dataset=[_label(ds, st, vf, bool(bd)) for ds, st, vf, bd in
+    return done.assign(dataset=[_label(ds, st, vf, bool(bd), vr) for ds, st, vf, bd, vr in
                                 zip(done.dataset, _column(done, "standardize", "none"),
                                     _column(done, "val_fraction", 0.0),
-                                    _column(done, "baseline_decay", False) & baseline_decay)])
+                                    _column(done, "baseline_decay", False) & baseline_decay,
+                                    _column(done, "val_rows", "last"))])
 
 
 def table(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -277,6 +279,8 @@ def _register() -> None:
     held_out = ("uci_diabetes_heldout", "uci_prior_sweep_heldout", "uci_baselines_heldout")
     register("uci_selected", held_out, lambda j: selected_table(pd.concat([j[g] for g in held_out], ignore_index=True)),
              "diabetes, raw target: each model's decays as run and as chosen per seed on held-out rows")
+    register("uci_selected_random", ("uci_heldout_random",), lambda j: selected_table(j["uci_heldout_random"]),
+             "diabetes, raw target: each model's decays chosen per seed on 53 training rows held out at random")
     register("digits", ("digits",), lambda j: image_table(j["digits"]),
              "image pipeline on scikit-learn's digits: conv vs MLP vs RPP, test accuracy and NLL")
 

@@ -244,3 +244,19 @@ def test_baseline_decay_puts_the_decay_on_the_baselines_one_path(model):
         assert (b.equiv_prior_var is None) == (model == "mlp") and (b.basic_prior_var is None) == (model == "conv")
     assert exp.identity(cfg) == exp.identity({**cfg, "baseline_decay": False})
     assert exp.identity(cfg) != exp.identity({**cfg, "baseline_decay": True})
+
+
+def test_random_held_out_rows(tmp_path):
+    """val_rows: random holds out a seeded choice of the training rows (the same for every job of a seed,
+    another for another seed); the test rows stay the last 20% either way."""
+    exp = get("uci")
+    base = {"model": "mlp", "ch": 8, "num_layers": 2, "epochs": 2, "checkpoint_every": 0, "eval_every": 1,
+            "val_fraction": 0.15}
+    last = exp.run(exp.validate(base), PrintLogger(tmp_path / "a", every=10**9))
+    rand = exp.run(exp.validate({**base, "val_rows": "random"}), PrintLogger(tmp_path / "b", every=10**9))
+    again = exp.run(exp.validate({**base, "val_rows": "random"}), PrintLogger(tmp_path / "c", every=10**9))
+    other = exp.run(exp.validate({**base, "val_rows": "random", "seed": 1}), PrintLogger(tmp_path / "d", every=10**9))
+    assert (rand["n_train"], rand["n_val"], rand["n_test"]) == (last["n_train"], last["n_val"], last["n_test"])
+    assert rand["val_rmse"] != last["val_rmse"] and rand["val_rmse"] == again["val_rmse"]
+    assert other["val_rmse"] != rand["val_rmse"]
+    assert exp.identity(exp.validate(base)) == exp.identity(exp.validate({**base, "val_rows": "last"}))

@@ -23,7 +23,8 @@ file order: every seed sees the same split) or ``shuffled`` (a seeded permutatio
 reported in the target's units either way). Each job's summary records ``data_digest`` (:func:`digest`
 of the rows it read). Metrics: test RMSE, and the Gaussian NLL of the test
 targets under a homoscedastic noise whose variance is fitted on held-out residuals: ``val_fraction`` of
-the training rows (the last ones, after any shuffle) are kept out of training for it. With
+the training rows (the last ones, after any shuffle, or with ``val_rows: random`` a seeded random
+choice of them) are kept out of training for it, and ``val_rmse`` is measured on them. With
 ``val_fraction: 0`` (the default, as the runs before it) the variance is fitted on the training
 residuals, which makes the NLL explode for a model that interpolates its training set.
 """
@@ -143,6 +144,9 @@ def run(cfg: dict, log) -> dict:
         raise ValueError(f"val_fraction must be below 0.9, got {cfg['val_fraction']}")
     n_val = int(round(n_fit * cfg["val_fraction"]))
     n_tr = n_fit - n_val
+    if cfg["val_rows"] == "random" and n_val:  # a seeded choice of held-out rows among the training rows
+        fit = np.random.default_rng(2000 + cfg["seed"]).permutation(n_fit)
+        rows = np.concatenate([rows[fit], rows[n_fit:]])
     X, y = rows[:, :-1], rows[:, -1]
     mx, sx, my, sy = np.zeros(X.shape[1]), np.ones(X.shape[1]), 0.0, 1.0
     if cfg["standardize"] == "zscore":
@@ -214,6 +218,8 @@ EXPERIMENT = Experiment(
         "test_fraction": Param("float", 0.2, "the held-out share of the rows", min=0.01),
         "val_fraction": Param("float", 0.0, "share of the training rows held out to fit the NLL's noise "
                               "variance (0: fitted on the training residuals; below 0.9)", min=0.0, since="0.3"),
+        "val_rows": Param("str", "last", "which training rows val_fraction holds out: the last ones, or a "
+                          "random choice per seed", choices=("last", "random"), since="0.4"),
         "standardize": Param("str", "none", "none (the original) or zscore (by the training set)",
                              choices=("none", "zscore")),
         "schedule": Param("str", "cosine", "cosine (per epoch) or constant learning rate", choices=("cosine", "constant")),
