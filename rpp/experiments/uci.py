@@ -110,7 +110,7 @@ def build_net(model: str, shape: tuple[int, int], cfg: dict, n_train: int, devic
     def var(wd):
         return prior_var_from_wd(wd, n_train) if wd > 0 else None
 
-    decayed = model == "rpp" or cfg["baseline_decay"]
+    decayed = model == "rpp" or cfg.get("baseline_decay", False)
     blocks: list[nn.Module] = []
     cin = 1
     for _ in range(cfg["num_layers"]):
