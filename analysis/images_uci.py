@@ -188,25 +188,25 @@ def selected_table(jobs: pd.DataFrame) -> pd.DataFrame:
     if len(settings) > 1:
         raise ValueError(f"one setting per selection table, got {sorted(settings)}")
     fixed = uci_jobs(done[lab.isin(settings)]) if settings else uci_jobs(done)  # the sweep's setting only
+
+    def row(label: str, how: str, decays: str, a: pd.DataFrame) -> dict:
+        return {"model": label, "decays": how, "decays (conv, FC)": decays, "_mean": a["summary.test_rmse"].mean(),
+                "test RMSE": spread(a["summary.test_rmse"], 3),
+                "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())}
+
     rows = []
     for m, label in MODELS:
         a = fixed[fixed.model == m] if not fixed.empty else fixed
-        if a.empty:
-            continue
-        decayed = m == "rpp" or bool(_column(a, "baseline_decay", False).any())
-        rows.append({"model": label, "decays": "fixed", "decays (conv, FC)": ", ".join(sorted(
-            {f"({_decays(m, c, b)})" for c, b in zip(a.conv_wd, a.basic_wd)})) if decayed else "none",
-            "_mean": a["summary.test_rmse"].mean(), "test RMSE": spread(a["summary.test_rmse"], 3),
-            "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())})
+        if not a.empty:
+            decayed = m == "rpp" or bool(_column(a, "baseline_decay", False).any())
+            decays = ", ".join(sorted({f"({_decays(m, c, b)})" for c, b in zip(a.conv_wd, a.basic_wd)}))
+            rows.append(row(label, "fixed", decays if decayed else "none", a))
     for m, label in MODELS:
         a = pick[pick.model == m] if not pick.empty else pick
-        if a.empty:
-            continue
-        chosen = a.groupby(["conv_wd", "basic_wd"]).size().sort_values(ascending=False, kind="stable")
-        rows.append({"model": label, "decays": "chosen on held-out rows",
-                     "decays (conv, FC)": ", ".join(f"({_decays(m, c, b)}) x{n}" for (c, b), n in chosen.items()),
-                     "_mean": a["summary.test_rmse"].mean(), "test RMSE": spread(a["summary.test_rmse"], 3),
-                     "test NLL": spread(a["summary.test_nll"], 3, bounds=False), "seeds": str(a.seed.nunique())})
+        if not a.empty:
+            chosen = a.groupby(["conv_wd", "basic_wd"]).size().sort_values(ascending=False, kind="stable")
+            decays = ", ".join(f"({_decays(m, c, b)}) x{n}" for (c, b), n in chosen.items())
+            rows.append(row(label, "chosen on held-out rows", decays, a))
     out = pd.DataFrame(rows)
     if out.empty:
         return out
