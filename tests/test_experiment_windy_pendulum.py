@@ -143,3 +143,38 @@ def test_paper_symmetry_grids_expand_as_documented():
         assert len(specs) == 60 and {s.config["group"] for s in specs} == groups
         rpp_mis = [s for s in specs if s.config["model"] == "rpp" and s.config["group"] in ("SO3", "SL3")]
         assert {s.config["equiv_prior_var"] for s in rpp_mis} == {100.0 if name == "symmetry_pendulum" else 50.0}
+
+
+def test_baseline_prior_var_decays_every_mlp_and_emlp_parameter(tmp_path):
+    """``baseline_prior_var`` (the original's loss before 4018c0c, which decayed every parameter not
+    named *_basic): the MLP's and EMLP's penalty is ``|theta|^2 / (2 var)`` over all their parameters,
+    bilinear weights and biases included; RPP's priors stay its own; the default leaves them flat and
+    keeps the job identities of the grids run before it; the grid testing it expands as documented."""
+    from jobs.grid import load_specs
+    from rpp.experiments.models import build_model
+    from rpp.reps import Scalar
+
+    exp = get("windy_pendulum")
+    G = O2eR3()
+    for name in ("mlp", "emlp"):
+        cfg = {**exp.validate({**TINY, "model": name, "baseline_prior_var": 10.0}), "bilinear_rank": 0}
+        m = build_model(name, (4 * V)(G), Scalar(G), G, cfg, hamiltonian=True)
+        total = sum(float((p.detach() ** 2).sum()) for p in m.parameters())
+        assert float(m.prior_penalty().detach()) == pytest.approx(total / 20.0, rel=1e-5)
+        flat = build_model(name, (4 * V)(G), Scalar(G), G, exp.validate({**TINY, "model": name}), hamiltonian=True)
+        assert float(flat.prior_penalty()) == 0.0
+    cfg = exp.validate({**TINY, "model": "rpp", "baseline_prior_var": 1e-6})
+    rpp = build_model("rpp", (4 * V)(G), Scalar(G), G, cfg, hamiltonian=True)
+    ref = build_model("rpp", (4 * V)(G), Scalar(G), G, exp.validate({**TINY, "model": "rpp"}), hamiltonian=True)
+    rpp.load_state_dict(ref.state_dict())
+    assert float(rpp.prior_penalty().detach()) == pytest.approx(float(ref.prior_penalty().detach()))
+    assert exp.identity(exp.validate({**TINY, "model": "mlp"})) == exp.identity(
+        exp.validate({**TINY, "model": "mlp", "baseline_prior_var": None}))
+    out = exp.run(exp.validate({**TINY, "model": "mlp", "protocol": "original", "baseline_prior_var": 10.0,
+                                "epochs": 2, "checkpoint_every": 0}), PrintLogger(tmp_path / "d", every=10**9))
+    assert np.isfinite(out["val_mse"])
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    specs = load_specs(root / "grids/paper/windy_pendulum_decayed_baselines.yaml")
+    assert len(specs) == 20 and {s.config["model"] for s in specs} == {"mlp", "emlp"}
+    assert {(s.config["protocol"], s.config["baseline_prior_var"], s.config["epochs"]) for s in specs} == {
+        ("original", 10.0, 1000)}

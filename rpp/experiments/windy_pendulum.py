@@ -209,5 +209,9 @@ EXPERIMENT = Experiment(
         **prior_params(equiv=10.0, basic=10.0),
         "method": Param("str", "dopri5", "torchdiffeq solver of the model's flow", choices=("dopri5", "rk4")),
         "rtol": Param("float", 1e-4, "solver tolerance (dopri5; the original's)", min=0),
+        "baseline_prior_var": Param("float", None, "MLP / EMLP: a Gaussian prior of this variance on every "
+                                    "parameter (None: flat, as the original's final runner; 10 = its "
+                                    "earlier runner's decay 1e-4 on all but *_basic at 500 examples)",
+                                    min=0, since="0.4"),
     },
 )
