@@ -44,7 +44,9 @@ PAPER = {"mlp": 9.36e-4, "emlp": 5.71e-4, "rpp": 3.61e-4}
 # (grid, summary key, row label)
 ROWS = [("windy_pendulum", "test_mse", "ours: exact data, test split"),
         ("windy_pendulum_original", "val_mse", "original protocol: val split (the paper's number)"),
-        ("windy_pendulum_original", "test_mse", "original protocol: held-out test split")]
+        ("windy_pendulum_original", "test_mse", "original protocol: held-out test split"),
+        ("windy_pendulum_decayed_baselines", "val_mse",
+         "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split")]
 
 
 def _done(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -360,7 +362,7 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
 def _register() -> None:
     from .report import register
 
-    register("windy_pendulum_protocols", ("windy_pendulum", "windy_pendulum_original"), windy_table,
+    register("windy_pendulum_protocols", tuple(dict.fromkeys(g for g, _, _ in ROWS)), windy_table,
              "windy pendulum: our protocol vs the original code's, beside its table")
     for g in SYMMETRY:
         register(g, (g,), lambda j, g=g: symmetry_table(j[g], j.get(f"{g}.metrics")),
