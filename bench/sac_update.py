@@ -1,0 +1,102 @@
+"""Where one SAC update's time goes: its median time per model, the share of it spent in matrix
+products, and the operator calls it makes (torch.profiler), on a random batch of 256 Hopper-v5 states.
+
+A model whose update is mostly matrix products is bound by its arithmetic (only fewer FLOPs make it
+faster); one with many small operator calls is bound by their overhead (fusing or batching them helps).
+Not a pass/fail test; the models run interleaved so that load on a shared machine hits them alike.
+
+Examples:
+  python bench/sac_update.py                         # mlp, rpp_policy, rpp_policy_critic at 2 threads
+  python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# bench/ holds queue.py, which would shadow the standard library's queue (torch imports it)
+sys.path = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import torch  # noqa: E402
+
+MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::matmul"}
+
+
+def agent_for(model: str, env: str):
+    from rpp.experiments import get
+    from rpp.experiments.mujoco_sac import build_agent
+    from rpp.rl import symmetries
+    from rpp.rl.envs import make
+
+    exp = get("mujoco_sac")
+    cfg = exp.validate({"env": env, "model": model, "seed": 0})
+    sym = symmetries.get(env, variant=cfg["variant"])
+    probe = make(env, **sym.env_kwargs)
+    obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    probe.close()
+    return build_agent(cfg, sym, obs_dim, action_dim, "cpu"), obs_dim, action_dim
+
+
+def batch_for(obs_dim: int, action_dim: int, n: int = 256) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {"obs": torch.randn(n, obs_dim, generator=g), "action": torch.rand(n, action_dim, generator=g) * 2 - 1,
+            "reward": torch.randn(n, generator=g), "next_obs": torch.randn(n, obs_dim, generator=g),
+            "terminated": torch.zeros(n)}
+
+
+def profile_share(agent, batch, updates: int) -> tuple[float, int]:
+    """(share of self CPU time in matrix products, operator calls per update)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            agent.update(batch)
+    events = [e for e in prof.key_averages() if e.key.startswith("aten::")]
+    total = sum(e.self_cpu_time_total for e in events)
+    mat = sum(e.self_cpu_time_total for e in events if e.key in MATMULS)
+    return mat / total if total else float("nan"), round(sum(e.count for e in events) / updates)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 2)[2])
+    ap.add_argument("--models", nargs="+", default=["mlp", "rpp_policy", "rpp_policy_critic"])
+    ap.add_argument("--env", default="Hopper-v5")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=5, help="timed rounds per model (interleaved)")
+    ap.add_argument("--updates", type=int, default=20, help="updates per round")
+    args = ap.parse_args(argv)
+    if args.rounds < 1 or args.updates < 1:
+        ap.error("--rounds and --updates must be >= 1")
+    torch.set_num_threads(args.threads)
+    agents = {}
+    for m in args.models:
+        agent, obs_dim, action_dim = agent_for(m, args.env)
+        agents[m] = (agent, batch_for(obs_dim, action_dim))
+    times: dict[str, list[float]] = {m: [] for m in agents}
+    for m, (agent, batch) in agents.items():  # warm-up
+        for _ in range(5):
+            agent.update(batch)
+    for _ in range(args.rounds):
+        for m, (agent, batch) in agents.items():
+            t = time.perf_counter()
+            for _ in range(args.updates):
+                agent.update(batch)
+            times[m].append((time.perf_counter() - t) / args.updates * 1e3)
+    base = statistics.median(times[args.models[0]])
+    print(f"{args.env}, batch 256, {args.threads} thread(s), {args.rounds} x {args.updates} updates per model")
+    print(f"{'model':<20} {'update ms':>10} {'rounds':>24} {'vs ' + args.models[0]:>10} {'matmul share':>13} {'ops/update':>11}")
+    for m, (agent, batch) in agents.items():
+        share, ops = profile_share(agent, batch, min(args.updates, 10))
+        med = statistics.median(times[m])
+        rounds = " ".join(f"{t:.1f}" for t in times[m])
+        print(f"{m:<20} {med:>10.1f} {rounds:>24} {base / med:>9.2f}x {share:>12.0%} {ops:>11}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
