@@ -7,7 +7,7 @@ Not a pass/fail test; the models run interleaved so that load on a shared machin
 
 Examples:
   python bench/sac_update.py                         # mlp, rpp_policy, rpp_policy_critic at 2 threads
-  python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic
+  python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic rpp_policy_critic+compile
 """
 from __future__ import annotations
 
@@ -26,14 +26,16 @@ import torch  # noqa: E402
 MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::matmul"}
 
 
-def agent_for(model: str, env: str):
+def agent_for(case: str, env: str):
+    """The agent of ``case``: a model name, ``+compile`` for torch.compile'd RPP networks."""
     from rpp.experiments import get
     from rpp.experiments.mujoco_sac import build_agent
     from rpp.rl import symmetries
     from rpp.rl.envs import make
 
     exp = get("mujoco_sac")
-    cfg = exp.validate({"env": env, "model": model, "seed": 0})
+    model, _, how = case.partition("+")
+    cfg = exp.validate({"env": env, "model": model, "seed": 0, "compile": how == "compile"})
     sym = symmetries.get(env, variant=cfg["variant"])
     probe = make(env, **sym.env_kwargs)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
@@ -64,7 +66,8 @@ def profile_share(agent, batch, updates: int) -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 2)[2])
-    ap.add_argument("--models", nargs="+", default=["mlp", "rpp_policy", "rpp_policy_critic"])
+    ap.add_argument("--models", nargs="+", default=["mlp", "rpp_policy", "rpp_policy_critic"],
+                    help="models of mujoco_sac; MODEL+compile: its RPP networks torch.compile'd")
     ap.add_argument("--env", default="Hopper-v5")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=5, help="timed rounds per model (interleaved)")
@@ -78,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         agent, obs_dim, action_dim = agent_for(m, args.env)
         agents[m] = (agent, batch_for(obs_dim, action_dim))
     times: dict[str, list[float]] = {m: [] for m in agents}
-    for m, (agent, batch) in agents.items():  # warm-up
+    for m, (agent, batch) in agents.items():  # warm-up (and compilation)
         for _ in range(5):
             agent.update(batch)
     for _ in range(args.rounds):
