@@ -25,6 +25,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -111,7 +112,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
             ax.boxplot([r["values"]], positions=[x], widths=width * 0.8, showfliers=False,
                        medianprops={"color": f"C{k}"}, boxprops={"color": f"C{k}"})
             ax.scatter([x] * len(r["values"]), r["values"], s=12, color=f"C{k}", zorder=3,
-                       label=label if i == 0 else None)
+                       label=textwrap.fill(label, 46) if i == 0 else None)  # two legend columns fit the width
         ax.scatter([i + (len(labels) / 2) * width], [PAPER[model]], marker="*", s=90, color="k", zorder=3,
                    label="original code's table (mean of 10)" if i == 0 else None)
     ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",

@@ -18,7 +18,8 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=1, help="print every k-th step")
     ap.add_argument("--threads", type=int, metavar="N",
                     help="torch CPU threads; a worker's job is reproduced bit for bit with the thread count "
-                         "recorded in its provenance (default: torch's choice)")
+                         "recorded in its provenance, on the same kind of CPU and libraries (default: "
+                         "torch's choice)")
     args = ap.parse_args(argv)
     if args.name is None:
         for name in REGISTRY:
