@@ -48,6 +48,7 @@ ROWS = [("windy_pendulum", "test_mse", "ours: exact data, test split"),
         ("windy_pendulum_original", "test_mse", "original protocol: held-out test split"),
         ("windy_pendulum_decayed_baselines", "val_mse",
          "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split")]
+WINDY_GRIDS = tuple(dict.fromkeys(g for g, _, _ in ROWS))
 
 
 def _done(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -302,7 +303,7 @@ def equivariance_figure(metrics: dict[str, pd.DataFrame], path: Path) -> list[Pa
 
 
 def load(db: str | None) -> dict[str, pd.DataFrame]:
-    return {g: results.jobs(db, g) for g in dict.fromkeys(g for g, _, _ in ROWS)}
+    return {g: results.jobs(db, g) for g in WINDY_GRIDS}
 
 
 def regenerate(out: Path, db: str | None = None) -> list[Path]:
@@ -363,7 +364,7 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
 def _register() -> None:
     from .report import register
 
-    register("windy_pendulum_protocols", tuple(dict.fromkeys(g for g, _, _ in ROWS)), windy_table,
+    register("windy_pendulum_protocols", WINDY_GRIDS, windy_table,
              "windy pendulum: our protocol vs the original code's, beside its table")
     for g in SYMMETRY:
         register(g, (g,), lambda j, g=g: symmetry_table(j[g], j.get(f"{g}.metrics")),

@@ -168,8 +168,8 @@ def test_baseline_prior_var_decays_every_mlp_and_emlp_parameter(tmp_path):
     ref = build_model("rpp", (4 * V)(G), Scalar(G), G, exp.validate({**TINY, "model": "rpp"}), hamiltonian=True)
     rpp.load_state_dict(ref.state_dict())
     assert float(rpp.prior_penalty().detach()) == pytest.approx(float(ref.prior_penalty().detach()))
-    assert exp.identity(exp.validate({**TINY, "model": "mlp"})) == exp.identity(
-        exp.validate({**TINY, "model": "mlp", "baseline_prior_var": None}))
+    assert "baseline_prior_var" not in exp.identity(exp.validate({**TINY, "model": "mlp"}))
+    assert exp.identity(exp.validate({**TINY, "model": "mlp", "baseline_prior_var": 10.0}))["baseline_prior_var"] == 10.0
     out = exp.run(exp.validate({**TINY, "model": "mlp", "protocol": "original", "baseline_prior_var": 10.0,
                                 "epochs": 2, "checkpoint_every": 0}), PrintLogger(tmp_path / "d", every=10**9))
     assert np.isfinite(out["val_mse"])
