@@ -82,6 +82,41 @@ def test_gradient_clipping_bounds_each_optimizer():
     assert norm <= 0.5 + 1e-5
 
 
+@pytest.mark.parametrize("clip", [0.5, 1e-4, None])
+def test_temperature_step_equals_its_autograd_form(clip):
+    """The temperature's gradient is set directly (no autograd pass for one scalar): the same
+    log-alpha, bit for bit, as backward + clip_grad_norm_ + the same Adam, step after step."""
+    from rpp.rl.sac import SACConfig
+
+    agent = SAC(MLPActor(5, 2, (16, 16)), MLPTwinQ(5, 2, (16, 16)), 2, SACConfig(grad_clip=clip),
+                generator=torch.Generator().manual_seed(0))
+    log_alpha = torch.nn.Parameter(agent.log_alpha.detach().clone())
+    opt = torch.optim.Adam([log_alpha], lr=3e-4, eps=1e-8, fused=True)
+    for i in range(8):
+        batch = _batch(seed=i)
+        batch["reward"] = batch["reward"] * 10 ** (i % 4)
+        gen_state = agent.generator.get_state()
+        with torch.no_grad():  # the entropy the update will measure: same actor, same draws
+            g = torch.Generator().set_state(gen_state)
+            tanh_gaussian(*agent.actor(batch["next_obs"]), g)
+        actor_before = [p.detach().clone() for p in agent.actor.parameters()]
+        agent.update(batch)
+        with torch.no_grad():
+            saved = [p.detach().clone() for p in agent.actor.parameters()]
+            for p, v in zip(agent.actor.parameters(), actor_before):
+                p.copy_(v)
+            entropy = -tanh_gaussian(*agent.actor(batch["obs"]), g)[1].mean()
+            for p, v in zip(agent.actor.parameters(), saved):
+                p.copy_(v)
+        opt.zero_grad()
+        (log_alpha.exp() * (entropy - agent.target_entropy)).backward()
+        if clip is not None:
+            torch.nn.utils.clip_grad_norm_([log_alpha], clip, foreach=True)
+        opt.step()
+        assert torch.equal(agent.log_alpha.detach(), log_alpha.detach()), i
+    assert agent.alpha != 1.0
+
+
 def test_replay_buffer_file_round_trip_and_wraparound(tmp_path):
     buf = ReplayBuffer(3, 2, capacity=5)
     for i in range(7):

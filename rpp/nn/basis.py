@@ -300,6 +300,22 @@ class HomBasis(nn.Module):
             w = torch.cat(vals).index_select(0, self.gather_index)
         return w.view(self.out_size) if self.invariant else w.view(self.out_size, self.in_size)
 
+    def assemble_many(self, flat: torch.Tensor) -> torch.Tensor:
+        """:meth:`assemble` for ``k`` flat coefficient vectors ``(k, dim)`` at once: ``(k, out, in)``
+        (``(k, out)`` for invariants). One gather for all ``k`` on the sparse layouts; elsewhere the
+        ``k`` matrices are assembled one by one."""
+        k = flat.shape[0]
+        shape = (k, self.out_size) if self.invariant else (k, self.out_size, self.in_size)
+        if self.num_blocks and self._sparse:
+            if self._one_to_one:
+                src = flat if self._full else torch.cat([flat, flat.new_zeros(k, 1)], 1)
+                w = src.index_select(1, self.one_cols) * self.one_vals
+            else:
+                vals = flat.index_select(1, self.sparse_cols) * self.sparse_vals
+                w = vals.new_zeros(k, self.out_size * self.in_size).index_add(1, self.sparse_rows, vals)
+            return w.view(shape)
+        return torch.stack([self.assemble(c) for c in flat]).view(shape)
+
     def _block_value(self, c: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
         m_out, m_in, k = c.shape
         d_out, d_in, _ = basis.shape

@@ -164,28 +164,41 @@ def _suffix(t: torch.Tensor) -> str:
     return "f32" if t.dtype == torch.float32 else "f64"
 
 
+def _each(a: torch.Tensor) -> list[int]:
+    """Data pointers of the ``(rows, B)`` matrices of ``a``: itself, or each of a ``(k, rows, B)`` stack."""
+    if a.dim() == 2:
+        return [a.data_ptr()]
+    step = a.stride(0) * a.element_size()
+    return [a.data_ptr() + i * step for i in range(a.shape[0])]
+
+
 def products(x: torch.Tensor, meta: torch.Tensor, t_pos: torch.Tensor, z: torch.Tensor,
              rows: int) -> torch.Tensor:
-    """``P`` ``(rows, B)`` (see the module docstring); ``x`` and ``z`` contiguous."""
-    out = x.new_empty(rows, x.shape[1])
-    getattr(_lib, f"products_{_suffix(x)}")(x.data_ptr(), x.shape[1], meta.data_ptr(), meta.shape[0],
-                                            t_pos.data_ptr(), z.data_ptr(), out.data_ptr())
+    """``P`` ``(rows, B)`` (see the module docstring); ``x`` and ``z`` contiguous. With a leading
+    dimension (``x`` ``(k, F, B)``, ``z`` ``(k, rows_z, B)``), the ``k`` products side by side."""
+    out = x.new_empty(*x.shape[:-2], rows, x.shape[-1])
+    f = getattr(_lib, f"products_{_suffix(x)}")
+    for xp, zp, op in zip(_each(x), _each(z), _each(out)):
+        f(xp, x.shape[-1], meta.data_ptr(), meta.shape[0], t_pos.data_ptr(), zp, op)
     return out
 
 
 def products_adjoint_z(x: torch.Tensor, meta: torch.Tensor, t_pos: torch.Tensor, gp: torch.Tensor,
                        rows: int) -> torch.Tensor:
-    """``gz`` ``(rows, B)``: the products' gradient with respect to ``z``."""
-    out = x.new_empty(rows, x.shape[1])
-    getattr(_lib, f"adjoint_z_{_suffix(x)}")(x.data_ptr(), x.shape[1], meta.data_ptr(), meta.shape[0],
-                                             t_pos.data_ptr(), gp.data_ptr(), out.data_ptr())
+    """``gz`` ``(rows, B)``: the products' gradient with respect to ``z`` (leading dimension: as :func:`products`)."""
+    out = x.new_empty(*x.shape[:-2], rows, x.shape[-1])
+    f = getattr(_lib, f"adjoint_z_{_suffix(x)}")
+    for xp, gpp, op in zip(_each(x), _each(gp), _each(out)):
+        f(xp, x.shape[-1], meta.data_ptr(), meta.shape[0], t_pos.data_ptr(), gpp, op)
     return out
 
 
 def products_adjoint_t(gp: torch.Tensor, z: torch.Tensor, meta: torch.Tensor, t_pos: torch.Tensor,
                        features: int) -> torch.Tensor:
-    """``gx`` ``(features, B)``: the products' gradient with respect to ``x`` (through ``t``)."""
-    out = gp.new_zeros(features, gp.shape[1])
-    getattr(_lib, f"adjoint_t_{_suffix(gp)}")(gp.data_ptr(), z.data_ptr(), gp.shape[1], meta.data_ptr(),
-                                              meta.shape[0], t_pos.data_ptr(), out.data_ptr())
+    """``gx`` ``(features, B)``: the products' gradient with respect to ``x`` (through ``t``; leading
+    dimension: as :func:`products`)."""
+    out = gp.new_zeros(*gp.shape[:-2], features, gp.shape[-1])
+    f = getattr(_lib, f"adjoint_t_{_suffix(gp)}")
+    for gpp, zp, op in zip(_each(gp), _each(z), _each(out)):
+        f(gpp, zp, gp.shape[-1], meta.data_ptr(), meta.shape[0], t_pos.data_ptr(), op)
     return out

@@ -100,7 +100,8 @@ class BlockMatmul:
     Block ``k`` reads input rows ``[s_k, s_k + q_k d_k)`` as a ``(q_k, d_k batch)`` matrix and writes
     output rows ``[t_k, t_k + p_k d_k)`` as ``(p_k, d_k batch)``: the layout of ``m`` copies of a
     ``d``-dimensional representation with the batch innermost. Input ranges must not overlap, nor
-    output ranges; rows no block writes are zero.
+    output ranges; rows no block writes are zero. With a leading dimension on every operand (``a``
+    ``(k, numel)``, activations ``(k, rows, batch)``) it is ``k`` such maps, each with its own weights.
 
     Args:
         blocks: ``(offset, p, q, d, in_start, out_start)`` per block.
@@ -137,6 +138,8 @@ class BlockMatmul:
         # Blocks are read and written as strided views of the (contiguous) operands: one call per
         # view, which is most of this function's cost at these sizes (as_strided offsets are absolute)
         ref = x if x is not None else g
+        if ref.dim() == 3:
+            return self._compute_many(slot, w, x, g)
         cols = ref.shape[1]
         if slot == "out":
             y = ref.new_empty(self.out_size, cols) if self.out_covered else ref.new_zeros(self.out_size, cols)
@@ -160,4 +163,39 @@ class BlockMatmul:
             n = d * cols
             torch.mm(w.as_strided((q, p), (1, q), w0 + off), g.as_strided((p, n), (n, 1), g0 + t * cols),
                      out=gx.as_strided((q, n), (n, 1), x0 + s * cols))
+        return gx
+
+    def _compute_many(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
+        """:meth:`compute` for ``k`` maps at once: ``w`` ``(k, numel)``, activations ``(k, rows, batch)``;
+        one batched product per block for all ``k``."""
+        ref = x if x is not None else g
+        k, cols = ref.shape[0], ref.shape[2]
+        if slot == "out":
+            y = (ref.new_empty if self.out_covered else ref.new_zeros)(k, self.out_size, cols)
+            w0, x0, y0 = w.storage_offset(), x.storage_offset(), y.storage_offset()
+            ws, xs, ys = w.stride(0), x.stride(0), y.stride(0)
+            for off, p, q, d, s, t in self.blocks:
+                n = d * cols
+                torch.bmm(w.as_strided((k, p, q), (ws, q, 1), w0 + off),
+                          x.as_strided((k, q, n), (xs, n, 1), x0 + s * cols),
+                          out=y.as_strided((k, p, n), (ys, n, 1), y0 + t * cols))
+            return y
+        if slot == "a":
+            gw = ref.new_empty(k, self.numel)
+            g0, x0, w0 = g.storage_offset(), x.storage_offset(), gw.storage_offset()
+            gs, xs, ws = g.stride(0), x.stride(0), gw.stride(0)
+            for off, p, q, d, s, t in self.blocks:
+                n = d * cols
+                torch.bmm(g.as_strided((k, p, n), (gs, n, 1), g0 + t * cols),
+                          x.as_strided((k, n, q), (xs, 1, n), x0 + s * cols),
+                          out=gw.as_strided((k, p, q), (ws, q, 1), w0 + off))
+            return gw
+        gx = (ref.new_empty if self.in_covered else ref.new_zeros)(k, self.in_size, cols)
+        w0, g0, x0 = w.storage_offset(), g.storage_offset(), gx.storage_offset()
+        ws, gs, xs = w.stride(0), g.stride(0), gx.stride(0)
+        for off, p, q, d, s, t in self.blocks:
+            n = d * cols
+            torch.bmm(w.as_strided((k, q, p), (ws, 1, q), w0 + off),
+                      g.as_strided((k, p, n), (gs, n, 1), g0 + t * cols),
+                      out=gx.as_strided((k, q, n), (xs, n, 1), x0 + s * cols))
         return gx

@@ -151,7 +151,13 @@ class RPPActor(nn.Module):
 
 
 class RPPTwinQ(nn.Module):
-    """Two independent RPP-EMLP Q networks from ``state_rep + action_rep`` to a scalar."""
+    """Two independent RPP-EMLP Q networks from ``state_rep + action_rep`` to a scalar, evaluated
+    together (:func:`rpp.nn.stacked.stacked_forward`: one batched op per layer for both).
+
+    Shape:
+        - Input: ``obs (B, obs_dim)``, ``action (B, action_dim)``
+        - Output: ``(2, B)``
+    """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
                  num_layers: int = 2) -> None:
@@ -165,8 +171,10 @@ class RPPTwinQ(nn.Module):
                                        basic_prior_var=basic_prior_var) for _ in range(2))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        from rpp.nn.stacked import stacked_forward
+
         x = torch.cat([self.sym.features(obs), self.sym.actions_from_env(action)], -1)
-        return torch.stack([q(x).squeeze(-1) for q in self.q])
+        return stacked_forward(self.q, x).squeeze(-1)  # both networks' layers as batched ops
 
     def prior_penalty(self) -> torch.Tensor | float:
         return sum(q.prior_penalty() for q in self.q)

@@ -112,10 +112,16 @@ class SAC(nn.Module):
         self._step(self.actor_opt, actor_loss, list(self.actor.parameters()))
         self.critic.requires_grad_(True)
 
-        # temperature: alpha * (entropy - target), the entropy measured before the actor's step
+        # temperature: alpha * (entropy - target), the entropy measured before the actor's step. Its
+        # gradient in log alpha is the loss itself: set directly, clipped as clip_grad_norm_ would
+        # (|g| is the norm of one scalar), without an autograd pass for one number
         entropy = -logp.detach().mean()
-        alpha_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
-        self._step(self.alpha_opt, alpha_loss, [self.log_alpha])
+        with torch.no_grad():
+            grad = self.log_alpha.exp() * (entropy - self.target_entropy)
+            if cfg.grad_clip is not None:
+                grad = grad * (cfg.grad_clip / (grad.abs() + 1e-6)).clamp(max=1.0)
+        self.log_alpha.grad = grad
+        self.alpha_opt.step()
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "entropy": entropy,
                 "q": q.detach().mean()}
 

@@ -1,0 +1,143 @@
+"""Several EMLPs of one architecture evaluated together, every layer one batched op for all of them.
+
+SAC's twin critics are two RPP-EMLPs on the same input. Run one after the other, their update is
+bound by the number of operator calls, not by arithmetic (at batch 256 on a CPU most of it does not
+grow with the batch); evaluated together, each layer assembles the ``k`` weight matrices with one
+gather and multiplies with one batched GEMM per block, so the calls are those of one network. The
+parameters stay in their own modules (state dicts, optimisers and priors are unchanged); gradients
+reach them through the stacking.
+
+Examples::
+
+    >>> qs = [RPPEMLP(rep_in, Scalar, G, ch=64, num_layers=2) for _ in range(2)]   # doctest: +SKIP
+    >>> stacked_forward(qs, x).shape                     # == torch.stack([q(x) for q in qs]).shape
+    torch.Size([2, 256, 1])
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any, Sequence
+
+import torch
+from torch import nn
+
+from . import kernels, trilinear
+from .bilinear import BiLinear
+from .emlp import EMLP, EMLPBlock
+from .gated import GatedNonlinearity, RPPGatedNonlinearity
+from .linear import EquivariantLinear, RPPLinear, frozen_active
+
+__all__ = ["stacked_forward"]
+
+_CHECKED: dict[tuple[int, ...], list[weakref.ref]] = {}
+
+
+def stacked_forward(models: Sequence[EMLP], x: torch.Tensor) -> torch.Tensor:
+    """``torch.stack([m(x) for m in models])`` for :class:`~rpp.nn.EMLP` / :class:`~rpp.nn.RPPEMLP`
+    networks of identical architecture, computed as one network of batched operations.
+
+    Falls back to evaluating the models one by one where the batched form would not apply: inside
+    :func:`~rpp.nn.frozen_weights` without gradients (the models' own frozen plans are faster), under
+    ``torch.compile`` or for compiled models, and (per bilinear layer) where the fused CPU kernels are
+    unavailable.
+
+    Args:
+        models: EMLPs with the same layers, representations and parameter shapes.
+        x: the input all of them read, ``(*, rep_in.size())``.
+
+    Shape:
+        - Output: ``(len(models), *, rep_out.size())``
+    """
+    models = list(models)
+    if not models:
+        raise ValueError("stacked_forward needs at least one model")
+    if (len(models) == 1 or torch.compiler.is_compiling() or (frozen_active() and not torch.is_grad_enabled())
+            or any(getattr(m, "_compiled_call_impl", None) is not None for m in models)):
+        # m(x), not EMLP.forward: a compiled model runs its compiled graph only through its __call__
+        return torch.stack([m(x) if type(m).forward is EMLP.forward else EMLP.forward(m, x) for m in models])
+    _check(models)
+    lead = x.shape[:-1]
+    h = x.reshape(-1, x.shape[-1]).t().unsqueeze(0).expand(len(models), -1, -1)
+    for layers in zip(*(m.network for m in models)):
+        if isinstance(layers[0], EMLPBlock):
+            lin = _linear([b.linear for b in layers], h)
+            h = _nonlinearity([b.nonlinearity for b in layers], lin + _bilinear([b.bilinear for b in layers], lin))
+        else:
+            h = _linear(layers, h)
+    return h.transpose(1, 2).reshape(len(models), *lead, h.shape[1])
+
+
+def _linear(layers: Sequence[EquivariantLinear], h: torch.Tensor) -> torch.Tensor:
+    """``(k, in, B) -> (k, out, B)``: each layer's ``W x + b``."""
+    first = layers[0]
+    w = first.weight_basis.assemble_many(torch.stack([m.weight_coeff for m in layers]))
+    if isinstance(first, RPPLinear):
+        w = w + torch.stack([m.weight_basic for m in layers])
+    if first.bias_basis is None:
+        return torch.bmm(w, h)
+    b = first.bias_basis.assemble_many(torch.stack([m.bias_coeff for m in layers]))
+    if isinstance(first, RPPLinear):
+        b = b + torch.stack([m.bias_basic for m in layers])
+    return torch.baddbmm(b.unsqueeze(2), w, h)
+
+
+def _bilinear(layers: Sequence[BiLinear], h: torch.Tensor) -> torch.Tensor:
+    first = layers[0]
+    if not first.paths:
+        return h.new_zeros(h.shape[0], first.out_features, h.shape[2])
+    if first._y_form is None or not kernels.available(h):
+        return torch.stack([m.forward_t(hk) for m, hk in zip(layers, h)])
+    w_in = torch.stack([m.weight_in for m in layers])
+    w_out = torch.stack([m.weight_out for m in layers])
+    if not torch.is_grad_enabled():
+        h = h.contiguous()
+        z = first._z_form.compute("out", w_in, h, None)
+        return first._y_form.compute("out", w_out, first._p_form.compute("out", h, z, None), None)
+    z = trilinear.apply(first._z_form, w_in, h)
+    prods = trilinear.apply(first._p_form, h, z)
+    return trilinear.apply(first._y_form, w_out, prods)
+
+
+def _nonlinearity(layers: Sequence[GatedNonlinearity], h: torch.Tensor) -> torch.Tensor:
+    first = layers[0]
+    rpp = isinstance(first, RPPGatedNonlinearity)
+    if first._self_gated:
+        y = torch.nn.functional.silu(h)
+        return y * (1.0 + torch.stack([m.weight_basic for m in layers])).unsqueeze(2) if rpp else y
+    _, v = torch.split(h, [first.num_gates, first.size], dim=1)
+    if not rpp:
+        return v * torch.sigmoid(h.index_select(1, first.gates))
+    s = torch.sigmoid(h)
+    _, s_v = torch.split(s, [first.num_gates, first.size], dim=1)
+    g = torch.stack([m.weight_basic for m in layers]).unsqueeze(2)
+    return v * torch.addcmul(s.index_select(1, first.gates), g, s_v)
+
+
+def _check(models: list[EMLP]) -> None:
+    """Raise unless the models share one architecture (checked once per set of models)."""
+    key = tuple(id(m) for m in models)
+    hit = _CHECKED.get(key)
+    if hit is not None and all(r() is m for r, m in zip(hit, models)):
+        return
+    first = models[0]
+    for m in models[1:]:
+        if type(m) is not type(first) or len(m.network) != len(first.network):
+            raise ValueError("stacked_forward: the models differ in architecture")
+        for a, b in zip(first.network, m.network):
+            ta = [type(x) for x in a.modules()]
+            if ta != [type(x) for x in b.modules()] or _signature(a) != _signature(b):
+                raise ValueError("stacked_forward: the models differ in architecture")
+    if len(_CHECKED) > 256:
+        _CHECKED.clear()
+    _CHECKED[key] = [weakref.ref(m) for m in models]
+
+
+def _signature(layer: nn.Module) -> list[Any]:
+    sig: list[Any] = [(n, tuple(p.shape), p.dtype, p.device) for n, p in layer.named_parameters()]
+    for mod in layer.modules():
+        for attr in ("rep_in", "rep_out", "rep"):
+            rep = getattr(mod, attr, None)
+            if rep is not None:
+                sig.append(repr(rep))
+    return sig
