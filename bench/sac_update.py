@@ -8,6 +8,7 @@ Not a pass/fail test; the models run interleaved so that load on a shared machin
 Examples:
   python bench/sac_update.py                         # mlp, rpp_policy, rpp_policy_critic at 2 threads
   python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic rpp_policy_critic+compile
+  python bench/sac_update.py --batch 8                # the cost that does not grow with the batch
 """
 from __future__ import annotations
 
@@ -72,14 +73,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=5, help="timed rounds per model (interleaved)")
     ap.add_argument("--updates", type=int, default=20, help="updates per round")
+    ap.add_argument("--batch", type=int, default=256,
+                    help="batch size (a small one shows the part of an update that does not grow with it)")
     args = ap.parse_args(argv)
-    if args.rounds < 1 or args.updates < 1:
-        ap.error("--rounds and --updates must be >= 1")
+    if args.rounds < 1 or args.updates < 1 or args.batch < 1:
+        ap.error("--rounds, --updates and --batch must be >= 1")
     torch.set_num_threads(args.threads)
     agents = {}
     for m in args.models:
         agent, obs_dim, action_dim = agent_for(m, args.env)
-        agents[m] = (agent, batch_for(obs_dim, action_dim))
+        agents[m] = (agent, batch_for(obs_dim, action_dim, args.batch))
     times: dict[str, list[float]] = {m: [] for m in agents}
     for m, (agent, batch) in agents.items():  # warm-up (and compilation)
         for _ in range(5):
@@ -91,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                 agent.update(batch)
             times[m].append((time.perf_counter() - t) / args.updates * 1e3)
     base = statistics.median(times[args.models[0]])
-    print(f"{args.env}, batch 256, {args.threads} thread(s), {args.rounds} x {args.updates} updates per model")
+    print(f"{args.env}, batch {args.batch}, {args.threads} thread(s), {args.rounds} x {args.updates} updates per model")
     print(f"{'model':<20} {'update ms':>10} {'rounds':>24} {'vs ' + args.models[0]:>10} {'matmul share':>13} {'ops/update':>11}")
     for m, (agent, batch) in agents.items():
         share, ops = profile_share(agent, batch, min(args.updates, 10))

@@ -6,7 +6,7 @@ import torch
 
 from rpp.groups import D, O, S, SO
 from rpp.nn import EMLP, RPPEMLP, HomBasis, frozen_weights, kernels
-from rpp.nn.stacked import stacked_forward
+from rpp.nn import stacked_forward
 from rpp.reps import Scalar, T, V
 
 from zoo import PAPER

@@ -16,6 +16,7 @@ from .linear import EquivariantLinear, RPPLinear, frozen_weights
 from .mlp import MLP, MLPH, Swish
 from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_penalty, prior_var_from_wd,
                      wd_from_prior_var)
+from .stacked import stacked_forward
 
 __all__ = [
     "HomBasis", "BiLinear", "ConvNet", "RPPConv", "RPPConvNet", "equivariance_error", "free_fractions", "layer_report",
@@ -23,5 +24,5 @@ __all__ = [
     "off_equivariant_fraction", "EMLP", "EMLPH", "RPPEMLP", "RPPEMLPH", "EMLPBlock", "hidden_reps",
     "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
     "EquivariantLinear", "RPPLinear", "frozen_weights", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",
-    "DEFAULT_EQUIV_PRIOR_VAR", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var",
+    "DEFAULT_EQUIV_PRIOR_VAR", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var", "stacked_forward",
 ]

@@ -171,7 +171,7 @@ class RPPTwinQ(nn.Module):
                                        basic_prior_var=basic_prior_var) for _ in range(2))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        from rpp.nn.stacked import stacked_forward
+        from rpp.nn import stacked_forward
 
         x = torch.cat([self.sym.features(obs), self.sym.actions_from_env(action)], -1)
         return stacked_forward(self.q, x).squeeze(-1)  # both networks' layers as batched ops
