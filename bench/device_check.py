@@ -29,6 +29,7 @@ sys.path.insert(0, os.path.dirname(_HERE))
 
 import torch  # noqa: E402
 
+from bench.sac_update import batch_for  # noqa: E402
 from bench.train_step import _models  # noqa: E402
 
 
@@ -154,11 +155,7 @@ def sac_speed(device: str, steps: int) -> None:
     agents = {m: _sac_agent(m, "Hopper-v5", device) for m in SAC_MODELS}
     batches = {}
     for m, (agent, sym) in agents.items():
-        g = torch.Generator().manual_seed(0)
-        batches[m] = {k: v.to(device) for k, v in {
-            "obs": torch.randn(256, sym.obs_dim, generator=g), "action": torch.rand(256, sym.action_dim, generator=g) * 2 - 1,
-            "reward": torch.randn(256, generator=g), "next_obs": torch.randn(256, sym.obs_dim, generator=g),
-            "terminated": torch.zeros(256)}.items()}
+        batches[m] = {k: v.to(device) for k, v in batch_for(sym.obs_dim, sym.action_dim, 256).items()}
         for _ in range(3):
             agent.update(batches[m])
     ts = {m: [] for m in agents}
