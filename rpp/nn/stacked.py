@@ -7,6 +7,11 @@ gather and multiplies with one batched GEMM per block, so the calls are those of
 parameters stay in their own modules (state dicts, optimisers and priors are unchanged); gradients
 reach them through the stacking.
 
+It pays only where the calls, not the arithmetic, bound the networks: ``python bench/stacked_forward.py``
+(1 thread) measured SAC's Hopper critic (256 wide, batch 256) 1.12x faster forward + backward at k = 2 and
+4 and 0.95x at k = 8, but inertia's ch-384 RPP-EMLP at batch 500 0.71-0.91x (its stacked activations,
+megabytes each, are allocated from fresh pages every call).
+
 Examples::
 
     >>> qs = [RPPEMLP(rep_in, Scalar, G, ch=64, num_layers=2) for _ in range(2)]   # doctest: +SKIP
