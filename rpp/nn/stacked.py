@@ -36,6 +36,7 @@ from .linear import EquivariantLinear, RPPLinear, frozen_active
 __all__ = ["stacked_forward"]
 
 _CHECKED: dict[tuple[int, ...], list[weakref.ref]] = {}
+_MISMATCH = "stacked_forward: the models differ in architecture (layers, reps, parameter shapes, dtype or device)"
 
 
 def stacked_forward(models: Sequence[EMLP], x: torch.Tensor) -> torch.Tensor:
@@ -128,11 +129,11 @@ def _check(models: list[EMLP]) -> None:
     first = models[0]
     for m in models[1:]:
         if type(m) is not type(first) or len(m.network) != len(first.network):
-            raise ValueError("stacked_forward: the models differ in architecture")
+            raise ValueError(_MISMATCH)
         for a, b in zip(first.network, m.network):
             ta = [type(x) for x in a.modules()]
             if ta != [type(x) for x in b.modules()] or _signature(a) != _signature(b):
-                raise ValueError("stacked_forward: the models differ in architecture")
+                raise ValueError(_MISMATCH)
     if len(_CHECKED) > 256:
         _CHECKED.clear()
     _CHECKED[key] = [weakref.ref(m) for m in models]
