@@ -1,4 +1,8 @@
-"""Where things stand: per-grid counts, running jobs, failed jobs.
+"""Where things stand: per-grid counts, running jobs (with their rate and time left), failed jobs.
+
+A running job's rate is measured over its last logged steps (the metrics' own wall times), so it
+needs two logged steps of the current run; until then, and for jobs that declared no total, the
+columns show "-".
 
 Examples:
   python -m jobs.status
@@ -9,7 +13,7 @@ from __future__ import annotations
 import sqlalchemy as sa
 
 from . import cli
-from .db import engine, jobs, now, read
+from .db import engine, jobs, metrics, now, read
 from .queue import _unmet_needs
 
 COLUMNS = ("queued", "waiting", "running", "done", "failed", "cancelled")
@@ -32,6 +36,7 @@ def report(eng, grid: str | None = None) -> str:
             sa.select(jobs.c.id, jobs.c.grid, jobs.c.worker, jobs.c.device, jobs.c.attempt, jobs.c.step,
                       jobs.c.total_steps, jobs.c.heartbeat, jobs.c.lease_until)
             .where(jobs.c.status == "running", *where).order_by(jobs.c.id)).all()
+        rates = [_rate(conn, r.id) for r in running]
         failed = conn.execute(
             sa.select(jobs.c.id, jobs.c.grid, jobs.c.attempt, jobs.c.error)
             .where(jobs.c.status == "failed", *where).order_by(jobs.c.id)).all()
@@ -41,16 +46,38 @@ def report(eng, grid: str | None = None) -> str:
                     [[g, *(c[k] for k in COLUMNS), sum(c.values())] for g, c in sorted(counts.items())])]
     if running:
         rows = []
-        for r in running:
+        for r, rate in zip(running, rates):
             progress = f"{(r.step or 0) + 1 if r.step is not None else 0}/{r.total_steps or '?'}"
             state = "" if (r.lease_until or 0) >= t else "  lease expired"
+            left = (r.total_steps - (r.step or 0) - 1) / rate if rate and r.total_steps else None
             rows.append([r.id, r.grid, r.worker, r.device, r.attempt, progress,
+                         "-" if rate is None else f"{rate:.3g}/s", "-" if left is None else _duration(left),
                          f"{max(0.0, t - r.heartbeat):.0f}s ago{state}" if r.heartbeat else "-"])
-        lines += ["", "running:", _table(["job", "grid", "worker", "device", "attempt", "step", "heartbeat"], rows)]
+        lines += ["", "running:", _table(["job", "grid", "worker", "device", "attempt", "step", "rate", "left",
+                                          "heartbeat"], rows)]
     if failed:
         rows = [[r.id, r.grid, r.attempt, _last_line(r.error)] for r in failed]
         lines += ["", "failed:", _table(["job", "grid", "attempts", "error"], rows)]
     return "\n".join(lines)
+
+
+def _rate(conn, job_id: int, last: int = 10) -> float | None:
+    """Steps per second between the job's ``last`` most recently logged steps (None if under two)."""
+    rows = conn.execute(
+        sa.select(metrics.c.step, sa.func.max(metrics.c.wall)).where(metrics.c.job_id == job_id)
+        .group_by(metrics.c.step).order_by(metrics.c.step.desc()).limit(last)).all()
+    if len(rows) < 2 or rows[0][1] is None or rows[-1][1] is None:
+        return None
+    (s1, w1), (s0, w0) = rows[0], rows[-1]
+    return (s1 - s0) / (w1 - w0) if w1 > w0 and s1 > s0 else None
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f}s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f}m"
+    return f"{seconds / 3600:.1f}h"
 
 
 def _last_line(text: str | None) -> str:

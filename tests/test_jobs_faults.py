@@ -170,8 +170,12 @@ def test_cancel_running_job_stops_its_worker(jq):
     running = jq.job(job["id"])
     status = jq.ok("jobs.status")
     assert re.search(r"^g\s+0\s+0\s+1\s+0\s+0\s+0\s+1$", status, re.M), status
-    line = re.search(rf"^{job['id']}\s+g\s+(\S+)\s+cpu\s+1\s+(\d+)/400\s+\d+s ago$", status, re.M)
+    line = re.search(rf"^{job['id']}\s+g\s+(\S+)\s+cpu\s+1\s+(\d+)/400\s+(\S+)/s\s+(\d+)([smh])\s+\d+s ago$",
+                     status, re.M)
     assert line and line.group(1) == running["worker"] and int(line.group(2)) >= 1, status
+    # rate and time left from the logged steps' wall times: ~20 steps/s for this slow selftest, 400 steps
+    rate, left = float(line.group(3)), int(line.group(4)) * {"s": 1, "m": 60, "h": 3600}[line.group(5)]
+    assert 2 < rate < 200 and 0 < left < 200, status
     follow = jq.start(job["id"], "--follow", module="jobs.logs", lease=None)
     assert jq.ok("jobs.cancel", job["id"]).strip() == "cancelled 1 job(s)"
     n_metrics, n_logs = jq.metric_count(job["id"]), len(jq.logs(job["id"]))
