@@ -395,16 +395,20 @@ class BiLinear(nn.Module):
     def _forward_fused(self, xt: torch.Tensor) -> torch.Tensor:
         """Three autograd nodes (rpp.nn.trilinear): per-type GEMMs in, the fused per-path products
         (rpp.nn.kernels), per-type GEMMs out."""
+        if not torch.is_grad_enabled() and frozen_active():  # weights fixed for many calls: dense GEMM stages
+            return _frozen(self, "plan", (self.weight_in, self.weight_out), self.frozen_forward_t)(xt.contiguous())
+        return self._fused(self.weight_in, self.weight_out, xt)
+
+    def _fused(self, w_in: torch.Tensor, w_out: torch.Tensor, xt: torch.Tensor) -> torch.Tensor:
+        """The fused path with the given weights: this layer's, or ``k`` layers' stacked (``(k, numel)``
+        weights, ``(k, in, batch)`` activations; rpp.nn.stacked)."""
         if not torch.is_grad_enabled():  # acting and evaluation: the same three maps, no autograd nodes
             xt = xt.contiguous()
-            if frozen_active():  # weights fixed for many calls: each GEMM stage as one dense matrix
-                return _frozen(self, "plan", (self.weight_in, self.weight_out), self.frozen_forward_t)(xt)
-            z = self._z_form.compute("out", self.weight_in, xt, None)
-            prods = self._p_form.compute("out", xt, z, None)
-            return self._y_form.compute("out", self.weight_out, prods, None)
-        z = trilinear.apply(self._z_form, self.weight_in, xt)
+            z = self._z_form.compute("out", w_in, xt, None)
+            return self._y_form.compute("out", w_out, self._p_form.compute("out", xt, z, None), None)
+        z = trilinear.apply(self._z_form, w_in, xt)
         prods = trilinear.apply(self._p_form, xt, z)
-        return trilinear.apply(self._y_form, self.weight_out, prods)
+        return trilinear.apply(self._y_form, w_out, prods)
 
     def frozen_forward_t(self, residual: bool = False) -> Callable[[torch.Tensor], torch.Tensor]:
         """:meth:`forward_t` (plus its input when ``residual``, as an EMLP block adds it) with this

@@ -122,12 +122,13 @@ class GatedNonlinearity(nn.Module):
         return torch.sigmoid(self._gate_values(x, -1)) * x[..., self.num_gates:]
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
-        """:meth:`forward` on features-first activations ``(gated(rep).size(), batch)``."""
+        """:meth:`forward` on features-first activations ``(gated(rep).size(), batch)`` (or a stack of
+        them, ``(k, gated(rep).size(), batch)``)."""
         if self._self_gated:  # x sigmoid(x) as one op (and one in the backward)
             return torch.nn.functional.silu(xt)
         # a split, not a slice: its backward concatenates instead of filling a zero buffer per slice
-        _, v = torch.split(xt, [self.num_gates, self.size])
-        return v * torch.sigmoid(self._gate_values(xt, 0))
+        _, v = torch.split(xt, [self.num_gates, self.size], dim=-2)
+        return v * torch.sigmoid(self._gate_values(xt, -2))
 
     def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """:meth:`forward_t` as a plain function (no parameters to bind: the method itself)."""
@@ -169,14 +170,19 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         return self.forward_t(x.reshape(-1, x.shape[-1]).t()).t().reshape(*x.shape[:-1], self.size)
 
     def forward_t(self, xt: torch.Tensor) -> torch.Tensor:
+        return self._gated_t(xt, self.weight_basic.unsqueeze(-1))
+
+    def _gated_t(self, xt: torch.Tensor, gain: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward_t` with the free gains ``gain`` ``(size, 1)``, or ``(k, size, 1)`` for ``k``
+        layers' stacked activations ``(k, gated(rep).size(), batch)`` (rpp.nn.stacked)."""
         if self._self_gated:  # every component gates itself: v (s + g s) = swish(v) (1 + g), three ops
-            return torch.nn.functional.silu(xt) * (1.0 + self.weight_basic).unsqueeze(1)
+            return torch.nn.functional.silu(xt) * (1.0 + gain)
         # v * (sigmoid(gate) + g * sigmoid(v)): one sigmoid serves both paths (scalars gate themselves),
         # cheaper than a separate swish under double backward
         s = torch.sigmoid(xt)
-        _, v = torch.split(xt, [self.num_gates, self.size])
-        _, s_v = torch.split(s, [self.num_gates, self.size])
-        return v * torch.addcmul(self._gate_values(s, 0), self.weight_basic.unsqueeze(1), s_v)
+        _, v = torch.split(xt, [self.num_gates, self.size], dim=-2)
+        _, s_v = torch.split(s, [self.num_gates, self.size], dim=-2)
+        return v * torch.addcmul(self._gate_values(s, -2), gain, s_v)
 
     def frozen_forward_t(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """:meth:`forward_t` as a plain function; self-gated, with this moment's ``1 + g`` bound in."""

@@ -27,7 +27,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from . import kernels, trilinear
+from . import kernels
 from .bilinear import BiLinear
 from .emlp import EMLP, EMLPBlock
 from .gated import GatedNonlinearity, RPPGatedNonlinearity
@@ -94,30 +94,14 @@ def _bilinear(layers: Sequence[BiLinear], h: torch.Tensor) -> torch.Tensor:
         return h.new_zeros(h.shape[0], first.out_features, h.shape[2])
     if first._y_form is None or not kernels.available(h):
         return torch.stack([m.forward_t(hk) for m, hk in zip(layers, h)])
-    w_in = torch.stack([m.weight_in for m in layers])
-    w_out = torch.stack([m.weight_out for m in layers])
-    if not torch.is_grad_enabled():
-        h = h.contiguous()
-        z = first._z_form.compute("out", w_in, h, None)
-        return first._y_form.compute("out", w_out, first._p_form.compute("out", h, z, None), None)
-    z = trilinear.apply(first._z_form, w_in, h)
-    prods = trilinear.apply(first._p_form, h, z)
-    return trilinear.apply(first._y_form, w_out, prods)
+    return first._fused(torch.stack([m.weight_in for m in layers]), torch.stack([m.weight_out for m in layers]), h)
 
 
 def _nonlinearity(layers: Sequence[GatedNonlinearity], h: torch.Tensor) -> torch.Tensor:
     first = layers[0]
-    rpp = isinstance(first, RPPGatedNonlinearity)
-    if first._self_gated:
-        y = torch.nn.functional.silu(h)
-        return y * (1.0 + torch.stack([m.weight_basic for m in layers])).unsqueeze(2) if rpp else y
-    _, v = torch.split(h, [first.num_gates, first.size], dim=1)
-    if not rpp:
-        return v * torch.sigmoid(h.index_select(1, first.gates))
-    s = torch.sigmoid(h)
-    _, s_v = torch.split(s, [first.num_gates, first.size], dim=1)
-    g = torch.stack([m.weight_basic for m in layers]).unsqueeze(2)
-    return v * torch.addcmul(s.index_select(1, first.gates), g, s_v)
+    if isinstance(first, RPPGatedNonlinearity):
+        return first._gated_t(h, torch.stack([m.weight_basic for m in layers]).unsqueeze(-1))
+    return first.forward_t(h)
 
 
 def _check(models: list[EMLP]) -> None:
