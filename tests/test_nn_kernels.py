@@ -129,6 +129,12 @@ def test_block_matmul_is_its_own_derivative():
     ref[0:6] = (w[:6].view(2, 3) @ x[0:9].reshape(3, 12)).reshape(6, 4)
     ref[8:12] = w[6:].view(4, 2) @ x[9:11]
     torch.testing.assert_close(y, ref)
+    dense = form.dense(w.detach())  # block k as W_k (x) I_d, zeros elsewhere: the same map
+    kron = torch.zeros(13, 11, dtype=torch.float64)
+    kron[0:6, 0:9] = torch.kron(w.detach()[:6].view(2, 3), torch.eye(3, dtype=torch.float64))
+    kron[8:12, 9:11] = w.detach()[6:].view(4, 2)
+    assert torch.equal(dense, kron)
+    torch.testing.assert_close(dense @ x.detach(), ref.detach())
     with pytest.raises(ValueError, match="overlap"):
         trilinear.BlockMatmul([(0, 1, 2, 1, 0, 0), (2, 1, 2, 1, 1, 1)], in_size=4, out_size=2)
 

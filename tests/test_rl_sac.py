@@ -212,6 +212,45 @@ def test_frozen_weights_are_built_once_and_never_outlive_the_block(monkeypatch):
     torch.testing.assert_close(q1, q_fresh, rtol=0, atol=1e-5)
 
 
+def test_policy_is_assembled_once_per_actor_step(monkeypatch):
+    """Between two actor steps the RPP actor's weights are assembled once, for every env step's action
+    and the next update's target; after a step, a load_state_dict or a move the new weights are seen."""
+    from rpp.nn import HomBasis
+
+    sym = symmetries.get("Hopper-v5")
+    cfg = get("mujoco_sac").validate({"env": "Hopper-v5", "model": "rpp_policy"})
+    torch.manual_seed(0)
+    agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    obs = torch.randn(3, sym.obs_dim)
+
+    def fresh():
+        with torch.no_grad():
+            return torch.tanh(agent.actor(obs)[0])
+
+    calls = []
+    real = HomBasis.assemble
+    monkeypatch.setattr(HomBasis, "assemble", lambda self, c: calls.append(1) or real(self, c))
+    fresh()
+    per_forward = len(calls)
+    calls.clear()
+    a0 = agent.act(obs, deterministic=True)
+    assert len(calls) == per_forward > 0
+    assert torch.equal(agent.act(obs, deterministic=True), a0) and len(calls) == per_forward
+    torch.testing.assert_close(a0, fresh(), rtol=0, atol=1e-6)
+    calls.clear()
+    agent.update(_batch(obs=sym.obs_dim, act=sym.action_dim))
+    assert len(calls) == per_forward  # the actor loss's forward; the target reused the policy
+    a1 = agent.act(obs, deterministic=True)
+    assert not torch.equal(a1, a0)
+    torch.testing.assert_close(a1, fresh(), rtol=0, atol=1e-6)
+    torch.manual_seed(1)
+    other = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    agent.actor.load_state_dict(other.actor.state_dict())
+    torch.testing.assert_close(agent.act(obs, deterministic=True), fresh(), rtol=0, atol=1e-6)
+    agent.double()
+    assert agent.act(obs.double(), deterministic=True).dtype == torch.float64
+
+
 def test_compiled_rpp_updates_match_eager_to_rounding():
     """``compile: true`` compiles every RPP-EMLP (actor, critics, targets) in place, keeps the state dict's
     keys, and its updates equal the eager ones up to float32 rounding; acting runs eagerly."""

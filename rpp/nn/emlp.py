@@ -155,6 +155,20 @@ class EMLP(nn.Module):
                 h = layer.forward_t(h)
         return h.t().reshape(*lead, h.shape[0])
 
+    def frozen_forward(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """:meth:`forward` with this moment's weights bound in: a plain function of dense matrices that
+        no later parameter change reaches (gradients do not flow through it). For many calls between
+        two updates, as an RPP actor's at every env step: build it once after each update."""
+        with torch.no_grad():
+            plan = self._build_plan()
+
+        def forward(x: torch.Tensor) -> torch.Tensor:
+            lead = x.shape[:-1]
+            h = plan(x.reshape(-1, x.shape[-1]).t())
+            return h.t().reshape(*lead, h.shape[0])
+
+        return forward
+
     def _frozen_plan(self) -> Callable[[torch.Tensor], torch.Tensor]:
         # Inside frozen_weights the whole network is one function of dense matrices, rebuilt only when
         # a parameter changes: acting at batch 1 then costs a few small GEMMs, not a module tree's calls

@@ -123,16 +123,26 @@ class BlockMatmul:
                 raise ValueError("BlockMatmul blocks overlap or run past the tensor")
         self.in_covered = sum(n for _, n in ins) == in_size
         self.out_covered = sum(n for _, n in outs) == out_size
+        self._dense_index: dict[torch.device, torch.Tensor] = {}
 
     def dense(self, w: torch.Tensor) -> torch.Tensor:
         """The map as one ``(out_size, in_size)`` matrix: block ``k`` is ``W_k (x) I_d``. For many calls
         with the same weights (acting, evaluation), where the per-block views would cost more than
         the arithmetic."""
-        m = w.new_zeros(self.out_size, self.in_size)
+        index = self._dense_index.get(w.device)
+        if index is None:
+            index = self._dense_index[w.device] = self._dense_gather().to(w.device)
+        return torch.cat([w.reshape(-1), w.new_zeros(1)]).index_select(0, index).view(self.out_size, self.in_size)
+
+    def _dense_gather(self) -> torch.Tensor:
+        """For each entry of :meth:`dense`'s matrix, the index of its weight in the flat parameter, or
+        ``numel`` (a zero) off the blocks' diagonals: ``(W_k (x) I_d)[i d + a, j d + b] = W_k[i, j] [a = b]``."""
+        index = torch.full((self.out_size, self.in_size), self.numel, dtype=torch.long)
         for off, p, q, d, s, t in self.blocks:
-            wk = w[off:off + p * q].view(p, q)
-            m[t:t + p * d, s:s + q * d] = torch.kron(wk, torch.eye(d, dtype=w.dtype, device=w.device))
-        return m
+            w_idx = off + torch.arange(p * q).view(p, 1, q, 1)
+            eye = torch.eye(d, dtype=torch.bool).view(1, d, 1, d)
+            index[t:t + p * d, s:s + q * d] = torch.where(eye, w_idx, self.numel).reshape(p * d, q * d)
+        return index.reshape(-1)
 
     def compute(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
         # Blocks are read and written as strided views of the (contiguous) operands: one call per

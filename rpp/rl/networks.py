@@ -143,7 +143,16 @@ class RPPActor(nn.Module):
             _scale_head(self.net, SMALL_INIT)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, raw = self.net(self.sym.features(obs)).split(self.action_dim, dim=-1)
+        return self._heads(self.net(self.sym.features(obs)))
+
+    def frozen_forward(self):
+        """:meth:`forward` with this moment's weights bound in (:meth:`rpp.nn.EMLP.frozen_forward`): for
+        the calls between two updates (acting, the next update's target), without gradients."""
+        net = self.net.frozen_forward()
+        return lambda obs: self._heads(net(self.sym.features(obs)))
+
+    def _heads(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, raw = out.split(self.action_dim, dim=-1)
         return self.sym.actions_to_env(mean), std_from_raw(self.sym.actions_to_env(raw))
 
     def prior_penalty(self) -> torch.Tensor | float:

@@ -69,15 +69,30 @@ class SAC(nn.Module):
         self.generator = generator
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
+        self._policy: tuple[tuple, object] | None = None  # (parameter key, the actor's frozen forward)
 
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.detach().exp())
 
+    def policy(self):
+        """The actor as a function of its current weights, for the calls between two actor steps (every
+        env step's action, the next update's target): an actor with ``frozen_forward()`` (RPP) assembles
+        its dense weights once per step instead of at every call. Call without gradients."""
+        build = getattr(self.actor, "frozen_forward", None)
+        if build is None:
+            return self.actor
+        # the fused optimiser step does not bump versions (update() drops the function itself); a
+        # load_state_dict or .to() does, or makes new tensors
+        key = tuple((p.data_ptr(), p._version) for p in self.actor.parameters())
+        if self._policy is None or self._policy[0] != key:
+            self._policy = (key, build())
+        return self._policy[1]
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         """Actions in [-1, 1] for a batch of observations (``tanh(mean)`` when ``deterministic``)."""
-        mean, std = self.actor(obs)
+        mean, std = self.policy()(obs)
         if deterministic:
             return torch.tanh(mean)
         return tanh_gaussian_sample(mean, std, self.generator)
@@ -92,7 +107,7 @@ class SAC(nn.Module):
 
         # critics: soft Bellman target from the current actor and the target critics
         with torch.no_grad():
-            mean, std = self.actor(next_obs)
+            mean, std = self.policy()(next_obs)  # the actor's weights since its last step
             next_action, next_logp = tanh_gaussian(mean, std, self.generator)
             next_q = self.critic_target(next_obs, next_action).min(0).values
             target = reward + cfg.gamma * not_done * (next_q - alpha * next_logp)
@@ -110,6 +125,7 @@ class SAC(nn.Module):
         q_pi = self.critic(obs, new_action).min(0).values
         actor_loss = (alpha * logp - q_pi).mean() + self.actor.prior_penalty()
         self._step(self.actor_opt, actor_loss, list(self.actor.parameters()))
+        self._policy = None
         self.critic.requires_grad_(True)
 
         # temperature: alpha * (entropy - target), the entropy measured before the actor's step. Its
@@ -140,6 +156,7 @@ class SAC(nn.Module):
 
     def load_training_state(self, state: dict) -> None:
         self.load_state_dict(state["model"])
+        self._policy = None
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.alpha_opt.load_state_dict(state["alpha_opt"])
