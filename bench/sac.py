@@ -91,7 +91,8 @@ def run_case(case: str, args) -> float:
 
 
 def actor_batch1(env_id: str, threads: int, calls: int = 3000) -> dict[str, float]:
-    """Median microseconds of one ``agent.act`` at batch 1: MLP actor vs RPP actor."""
+    """Median microseconds of one ``agent.act`` at batch 1, MLP actor vs RPP actor: the first call after
+    an update (the weights changed, as at every training step) and calls within ``frozen_weights()``."""
     import torch
 
     from rpp.experiments import get
@@ -110,15 +111,18 @@ def actor_batch1(env_id: str, threads: int, calls: int = 3000) -> dict[str, floa
     for model in ("mlp", "rpp_policy"):
         cfg = get("mujoco_sac").validate({"env": env_id, "model": model})
         agent = build_agent(cfg, sym, obs.shape[1], env.action_space.shape[0], "cpu")
+        params = list(agent.actor.parameters())
         for frozen in (False, True):
             with frozen_weights() if frozen else contextlib.nullcontext():
-                for _ in range(200):
-                    agent.act(obs)
                 times = []
-                for _ in range(calls):
+                for i in range(200 + calls):
+                    if not frozen:  # as after an update: every actor weight changed (version bumped)
+                        with torch.no_grad():
+                            torch._foreach_add_(params, 0.0)
                     t = time.perf_counter()
                     agent.act(obs)
-                    times.append(time.perf_counter() - t)
+                    if i >= 200:
+                        times.append(time.perf_counter() - t)
             out[model + (" frozen" if frozen else "")] = statistics.median(times) * 1e6
     return out
 
@@ -159,7 +163,7 @@ def main() -> int:
 
 
 def _print_actor(a: dict[str, float]) -> None:
-    print(f"\nactor at batch 1 (median us): between updates mlp {a['mlp']:.0f}, rpp {a['rpp_policy']:.0f} "
+    print(f"\nactor at batch 1 (median us): first call after an update mlp {a['mlp']:.0f}, rpp {a['rpp_policy']:.0f} "
           f"(rpp / mlp {a['rpp_policy'] / a['mlp']:.2f}); within frozen_weights (evaluation) mlp "
           f"{a['mlp frozen']:.0f}, rpp {a['rpp_policy frozen']:.0f} "
           f"(rpp / mlp {a['rpp_policy frozen'] / a['mlp frozen']:.2f})")
