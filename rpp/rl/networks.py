@@ -12,7 +12,7 @@ As the original code (RL/jax_rl/networks/: policies.py, critic_net.py, rpp_emlp_
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Callable
 
 import torch
 import torch.nn.functional as F
@@ -145,7 +145,7 @@ class RPPActor(nn.Module):
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self._heads(self.net(self.sym.features(obs)))
 
-    def frozen_forward(self):
+    def frozen_forward(self) -> Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
         """:meth:`forward` with this moment's weights bound in (:meth:`rpp.nn.EMLP.frozen_forward`): for
         the calls between two updates (acting, the next update's target), without gradients."""
         net = self.net.frozen_forward()

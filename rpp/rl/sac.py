@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import torch
 from torch import nn
@@ -69,13 +70,13 @@ class SAC(nn.Module):
         self.generator = generator
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
-        self._policy: tuple[tuple, object] | None = None  # (parameter key, the actor's frozen forward)
+        self._policy: tuple[tuple, Callable] | None = None  # (the actor's parameter key, its frozen forward)
 
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.detach().exp())
 
-    def policy(self):
+    def policy(self) -> Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
         """The actor as a function of its current weights, for the calls between two actor steps (every
         env step's action, the next update's target): an actor with ``frozen_forward()`` (RPP) assembles
         its dense weights once per step instead of at every call. Call without gradients."""
