@@ -23,7 +23,7 @@ demo: $(STAMP)
 	@cat figures/quickstart/summary.md
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=20
 
 bench: $(STAMP)
 	$(PY) bench/queue.py
