@@ -177,7 +177,9 @@ class BlockMatmul:
 
     def _compute_many(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
         """:meth:`compute` for ``k`` maps at once: ``w`` ``(k, numel)``, activations ``(k, rows, batch)``;
-        one batched product per block for all ``k``."""
+        one batched product per block for all ``k``. (Not also the one-map case: as k = 1 through here,
+        with its extra views, a training step measured 1-2% slower on inertia and 4-6% on the pendulum
+        HNN, whose double backward calls this most.)"""
         ref = x if x is not None else g
         k, cols = ref.shape[0], ref.shape[2]
         if slot == "out":
