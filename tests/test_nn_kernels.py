@@ -139,6 +139,43 @@ def test_block_matmul_is_its_own_derivative():
         trilinear.BlockMatmul([(0, 1, 2, 1, 0, 0), (2, 1, 2, 1, 1, 1)], in_size=4, out_size=2)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("k", [None, 1, 3])
+@pytest.mark.parametrize("kernel", [True, False])
+def test_block_matmul_slots_match_the_dense_map(monkeypatch, dtype, k, kernel):
+    """Each slot (y = W x, gx = W^T g, gw = g x^T per block), one map or k stacked (k = 1 too), through the C
+    kernel and through the torch loops it replaced, equals the dense map's products; rows no block reaches
+    stay zero. Batch 13: the kernels' 4-way and 8-way loops end in a remainder."""
+    from rpp.nn import kernels, trilinear
+
+    if kernel and not kernels.available(torch.zeros(1, dtype=dtype)):
+        pytest.skip("no C compiler for the fused kernels")
+    if not kernel:
+        monkeypatch.setenv("RPP_NO_KERNELS", "1")
+    # q = 9 (an 8-wide step and a remainder), q = 2, q = 5 with d = 3, and a 10 x 9 block (wider than the
+    # C kernel's: torch's loop writes it into the same output); gaps in input and output rows
+    form = trilinear.BlockMatmul([(0, 3, 9, 1, 0, 0), (27, 4, 2, 2, 9, 5), (35, 2, 5, 3, 14, 14),
+                                  (45, 10, 9, 1, 30, 21)], in_size=40, out_size=32)
+    assert not form.in_covered and not form.out_covered and len(form._wide) == 1
+    g_ = torch.Generator().manual_seed(0)
+    n = 1 if k is None else k
+    w = torch.randn(n, form.numel, generator=g_, dtype=dtype)
+    x = torch.randn(n, 40, 13, generator=g_, dtype=dtype)
+    g = torch.randn(n, 32, 13, generator=g_, dtype=dtype)
+    dense = torch.stack([form.dense(wi) for wi in w])
+    y, gx = dense @ x, dense.transpose(1, 2) @ g
+    # gw: the gradient of <g, W x> in the flat weights, through the dense map's gather
+    wr = w.clone().requires_grad_(True)
+    gw = torch.autograd.grad((torch.stack([form.dense(wi) for wi in wr]) @ x * g).sum(), wr)[0]
+    one = (lambda t: t[0]) if k is None else (lambda t: t)
+    tol = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    torch.testing.assert_close(form.compute("out", one(w), one(x), None), one(y), **tol)
+    torch.testing.assert_close(form.compute("b", one(w), None, one(g)), one(gx), **tol)
+    torch.testing.assert_close(form.compute("a", None, one(x), one(g)), one(gw), **tol)
+    assert (form.compute("out", one(w), one(x), None)[..., [3, 4, 13, 20, 31], :] == 0).all()  # rows no block writes
+    assert (form.compute("b", one(w), None, one(g))[..., [13, 29, 39], :] == 0).all()  # input rows no block reads
+
+
 def test_block_matmul_reads_views_with_a_storage_offset():
     from rpp.nn import trilinear
 

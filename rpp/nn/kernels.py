@@ -1,10 +1,12 @@
-"""Fused CPU loops for the per-path products of :class:`rpp.nn.BiLinear`.
+"""Fused CPU loops for the per-path products of :class:`rpp.nn.BiLinear` and its narrow GEMM blocks.
 
 The bilinear layer's products are tiny (``n * r * d_o * d_i`` numbers per path and sample) and
 many (nine paths per layer for O(3)-like groups); as separate torch ops, and with every op
 differentiated twice in a Hamiltonian network's training step, their dispatch overhead is most of
-the step. These three loops do all paths of a layer in one call each (the GEMMs around them stay
-torch's). They are a few dozen lines of C, compiled on first use with the system C compiler
+the step. These three loops do all paths of a layer in one call each. The per-type GEMMs around them
+(:class:`rpp.nn.trilinear.BlockMatmul`) run their blocks with a side of at most 8 in one call per slot
+(:func:`block_matmul`, with AVX2 + FMA variants picked at run time where the compiler and the CPU have
+them), the wider blocks as torch GEMMs. They are a few dozen lines of C, compiled on first use with the system C compiler
 (``$CC``, else ``cc``) into the rpp cache directory (``$RPP_CACHE_DIR`` or ``~/.cache/rpp``, next
 to the basis cache) and loaded with ctypes: well under a second, once; no torch headers and no
 ninja, which a ``torch.utils.cpp_extension`` build would need. Without a compiler, with
@@ -32,7 +34,7 @@ import warnings
 
 import torch
 
-__all__ = ["available", "products", "products_adjoint_z", "products_adjoint_t"]
+__all__ = ["available", "products", "products_adjoint_z", "products_adjoint_t", "block_matmul"]
 
 _SOURCE = r"""
 #include <stdint.h>
@@ -95,6 +97,105 @@ void adjoint_t_##SUF(const T* gp, const T* z, int64_t B, const int64_t* meta, in
 
 DEFINE(float, f32)
 DEFINE(double, f64)
+
+/* rpp.nn.trilinear.BlockMatmul's three slots for k stacked maps (strides ws, xs, ... between them;
+   rows of B columns, contiguous). Block (off, p, q, d, s, t): W = w[off : off + p q] as (p, q), input
+   rows [s, s + q d) as (q, d B), output rows [t, t + p d) as (p, d B). ATTR: a target (AVX2 + FMA) or none */
+/* out[b] (=, +=) sum of rows j0 .. j0 + 3 (+ 7) times their coefficients */
+#define COMBO4(T, OP, j0)                                                                       \
+    {   const T c0 = c[(j0) * cs], c1 = c[((j0) + 1) * cs], c2 = c[((j0) + 2) * cs], c3 = c[((j0) + 3) * cs]; \
+        const T *r0 = rows + (j0) * n, *r1 = r0 + n, *r2 = r1 + n, *r3 = r2 + n;               \
+        for (int64_t b = 0; b < n; ++b) out[b] OP c0 * r0[b] + c1 * r1[b] + c2 * r2[b] + c3 * r3[b]; }
+#define COMBO8(T, OP, j0)                                                                       \
+    {   const T c0 = c[(j0) * cs], c1 = c[((j0) + 1) * cs], c2 = c[((j0) + 2) * cs], c3 = c[((j0) + 3) * cs]; \
+        const T c4 = c[((j0) + 4) * cs], c5 = c[((j0) + 5) * cs], c6 = c[((j0) + 6) * cs], c7 = c[((j0) + 7) * cs]; \
+        const T *r0 = rows + (j0) * n, *r1 = r0 + n, *r2 = r1 + n, *r3 = r2 + n;               \
+        const T *r4 = r3 + n, *r5 = r4 + n, *r6 = r5 + n, *r7 = r6 + n;                         \
+        for (int64_t b = 0; b < n; ++b)                                                         \
+            out[b] OP (c0 * r0[b] + c1 * r1[b] + c2 * r2[b] + c3 * r3[b])                       \
+                    + (c4 * r4[b] + c5 * r5[b] + c6 * r6[b] + c7 * r7[b]); }
+#define BLOCKS(T, SUF, ATTR)                                                                    \
+/* out[b] = sum_j c[j cs] rows[j n + b], j < m */                                                \
+static inline ATTR void combo_##SUF(T* out, const T* c, int64_t cs, const T* rows, int64_t n, int64_t m) { \
+    int64_t j = 0;                                                                              \
+    if (m >= 8) {                                                                               \
+        COMBO8(T, =, 0) j = 8;                                                                  \
+    } else if (m >= 4) {                                                                        \
+        COMBO4(T, =, 0) j = 4;                                                                  \
+    } else {                                                                                    \
+        memset(out, 0, sizeof(T) * n);                                                          \
+    }                                                                                           \
+    for (; j + 8 <= m; j += 8) { COMBO8(T, +=, j) }                                             \
+    for (; j + 4 <= m; j += 4) { COMBO4(T, +=, j) }                                             \
+    for (; j < m; ++j) {                                                                        \
+        const T cj = c[j * cs];                                                                 \
+        const T* r = rows + j * n;                                                              \
+        for (int64_t b = 0; b < n; ++b) out[b] += cj * r[b];                                    \
+    }                                                                                           \
+}                                                                                               \
+/* y = W x per block */                                                                         \
+ATTR void bm_out_##SUF(const T* w, int64_t ws, const T* x, int64_t xs, T* y, int64_t ys,       \
+                       int64_t k, int64_t B, const int64_t* blocks, int64_t nb) {               \
+    for (int64_t kk = 0; kk < k; ++kk) for (int64_t l = 0; l < nb; ++l) {                       \
+        const int64_t* m = blocks + 6 * l;                                                      \
+        int64_t p = m[1], q = m[2], n = m[3] * B;                                               \
+        const T* W = w + kk * ws + m[0];                                                        \
+        const T* X = x + kk * xs + m[4] * B;                                                    \
+        T* Y = y + kk * ys + m[5] * B;                                                          \
+        for (int64_t i = 0; i < p; ++i) combo_##SUF(Y + i * n, W + i * q, 1, X, n, q);          \
+    }                                                                                           \
+}                                                                                               \
+/* gx = W^T g per block */                                                                      \
+ATTR void bm_in_##SUF(const T* w, int64_t ws, const T* g, int64_t gs, T* gx, int64_t xs,       \
+                      int64_t k, int64_t B, const int64_t* blocks, int64_t nb) {                \
+    for (int64_t kk = 0; kk < k; ++kk) for (int64_t l = 0; l < nb; ++l) {                       \
+        const int64_t* m = blocks + 6 * l;                                                      \
+        int64_t p = m[1], q = m[2], n = m[3] * B;                                               \
+        const T* W = w + kk * ws + m[0];                                                        \
+        const T* G = g + kk * gs + m[5] * B;                                                    \
+        T* X = gx + kk * xs + m[4] * B;                                                         \
+        for (int64_t j = 0; j < q; ++j) combo_##SUF(X + j * n, W + j, q, G, n, p);              \
+    }                                                                                           \
+}                                                                                               \
+/* gw = g x^T per block: each entry a dot product over d B columns */                           \
+ATTR void bm_w_##SUF(const T* g, int64_t gs, const T* x, int64_t xs, T* gw, int64_t ws,        \
+                     int64_t k, int64_t B, const int64_t* blocks, int64_t nb) {                 \
+    for (int64_t kk = 0; kk < k; ++kk) for (int64_t l = 0; l < nb; ++l) {                       \
+        const int64_t* m = blocks + 6 * l;                                                      \
+        int64_t p = m[1], q = m[2], n = m[3] * B;                                               \
+        const T* G = g + kk * gs + m[5] * B;                                                    \
+        const T* X = x + kk * xs + m[4] * B;                                                    \
+        T* W = gw + kk * ws + m[0];                                                             \
+        for (int64_t i = 0; i < p; ++i) {                                                       \
+            const T* gr = G + i * n;                                                            \
+            int64_t j = 0;                                                                      \
+            for (; j + 4 <= q; j += 4) { /* four dot products per pass over the row of g */     \
+                const T *x0 = X + j * n, *x1 = x0 + n, *x2 = x1 + n, *x3 = x2 + n;              \
+                T s0 = 0, s1 = 0, s2 = 0, s3 = 0;                                               \
+                _Pragma("omp simd reduction(+:s0,s1,s2,s3)")                                    \
+                for (int64_t b = 0; b < n; ++b) {                                               \
+                    const T gb = gr[b];                                                         \
+                    s0 += gb * x0[b]; s1 += gb * x1[b]; s2 += gb * x2[b]; s3 += gb * x3[b];     \
+                }                                                                               \
+                W[i * q + j] = s0; W[i * q + j + 1] = s1; W[i * q + j + 2] = s2; W[i * q + j + 3] = s3; \
+            }                                                                                   \
+            for (; j < q; ++j) {                                                                \
+                const T* xr = X + j * n;                                                        \
+                T s0 = 0;                                                                       \
+                _Pragma("omp simd reduction(+:s0)")                                             \
+                for (int64_t b = 0; b < n; ++b) s0 += gr[b] * xr[b];                            \
+                W[i * q + j] = s0;                                                              \
+            }                                                                                   \
+        }                                                                                       \
+    }                                                                                           \
+}
+
+BLOCKS(float, f32, )
+BLOCKS(double, f64, )
+#ifdef RPP_AVX2
+BLOCKS(float, f32_avx2, __attribute__((target("avx2,fma"))))
+BLOCKS(double, f64_avx2, __attribute__((target("avx2,fma"))))
+#endif
 """
 
 _lock = threading.Lock()
@@ -122,8 +223,12 @@ def _build() -> ctypes.CDLL:
             with open(src, "w") as f:
                 f.write(_SOURCE)
             out = os.path.join(tmp, "bilinear.so")
-            subprocess.run([cc, "-O3", "-shared", "-fPIC", "-o", out, src], check=True,
-                           capture_output=True, timeout=120)
+            base = [cc, "-O3", "-shared", "-fPIC", "-o", out, src]
+            try:  # with AVX2 + FMA variants of the block products (picked at run time) and vectorised
+                # dot products (omp simd), where the compiler has them
+                subprocess.run(base + ["-DRPP_AVX2", "-fopenmp-simd"], check=True, capture_output=True, timeout=120)
+            except subprocess.CalledProcessError:
+                subprocess.run(base, check=True, capture_output=True, timeout=120)
             tmp_dst = f"{path}.{os.getpid()}.tmp"
             shutil.copyfile(out, tmp_dst)
             os.replace(tmp_dst, path)  # atomic: concurrent builders never see half a library
@@ -133,6 +238,13 @@ def _build() -> ctypes.CDLL:
         getattr(lib, f"products_{suf}").argtypes = [p, i64, p, i64, p, p, p]
         getattr(lib, f"adjoint_z_{suf}").argtypes = [p, i64, p, i64, p, p, p]
         getattr(lib, f"adjoint_t_{suf}").argtypes = [p, p, i64, p, i64, p, p]
+    # the AVX2 + FMA block products where both the library and this CPU have them
+    wide = hasattr(lib, "bm_out_f32_avx2") and torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
+    for suf in ("f32", "f64"):
+        for slot in ("out", "in", "w"):
+            f = getattr(lib, f"bm_{slot}_{suf}_avx2" if wide else f"bm_{slot}_{suf}")
+            f.argtypes = [p, i64, p, i64, p, i64, i64, i64, p, i64]
+            setattr(lib, f"block_{slot}_{suf}", f)
     return lib
 
 
@@ -202,3 +314,22 @@ def products_adjoint_t(gp: torch.Tensor, z: torch.Tensor, meta: torch.Tensor, t_
     for gpp, zp, op in zip(_each(gp), _each(z), _each(out)):
         f(gpp, zp, gp.shape[-1], meta.data_ptr(), meta.shape[0], t_pos.data_ptr(), op)
     return out
+
+
+def block_matmul(slot: str, blocks: torch.Tensor, a: torch.Tensor, b: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """One slot of :class:`rpp.nn.trilinear.BlockMatmul` for one map or ``k`` stacked ones, written into
+    ``out``: ``"out"`` ``y = W x`` (``a`` the weights ``(k, numel)``, ``b`` the input ``(k, in, B)``), ``"b"``
+    ``gx = W^T g`` (``a`` the weights, ``b`` the output gradient), ``"a"`` ``gw = g x^T`` (``a`` the output
+    gradient, ``b`` the input). ``blocks``: int64 ``(n, 6)`` rows ``(offset, p, q, d, in_start,
+    out_start)``; every operand contiguous in its last two dimensions (one map: ``(numel,)`` weights,
+    ``(rows, B)`` activations). Rows of ``out`` no block writes are left as they are."""
+    f = getattr(_lib, f"block_{_BLOCK_SLOTS[slot]}_{_suffix(out)}")
+    if b.dim() == 3:
+        f(a.data_ptr(), a.stride(0), b.data_ptr(), b.stride(0), out.data_ptr(), out.stride(0), b.shape[0],
+          b.shape[2], blocks.data_ptr(), blocks.shape[0])
+    else:  # one map: (numel,) weights, (rows, B) activations
+        f(a.data_ptr(), 0, b.data_ptr(), 0, out.data_ptr(), 0, 1, b.shape[1], blocks.data_ptr(), blocks.shape[0])
+    return out
+
+
+_BLOCK_SLOTS = {"out": "out", "b": "in", "a": "w"}

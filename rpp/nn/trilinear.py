@@ -23,6 +23,8 @@ from typing import Any, Protocol
 
 import torch
 
+from . import kernels
+
 __all__ = ["BilinearForm", "BlockMatmul", "apply"]
 
 
@@ -124,6 +126,9 @@ class BlockMatmul:
         self.in_covered = sum(n for _, n in ins) == in_size
         self.out_covered = sum(n for _, n in outs) == out_size
         self._dense_index: dict[torch.device, torch.Tensor] = {}
+        self._narrow = [b for b in self.blocks if min(b[1], b[2]) <= 8]  # the C kernel's
+        self._wide = [b for b in self.blocks if min(b[1], b[2]) > 8]
+        self._tables: dict[torch.device, torch.Tensor] = {}
 
     def dense(self, w: torch.Tensor) -> torch.Tensor:
         """The map as one ``(out_size, in_size)`` matrix: block ``k`` is ``W_k (x) I_d``. For many calls
@@ -145,69 +150,80 @@ class BlockMatmul:
         return index.reshape(-1)
 
     def compute(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
+        ref = x if x is not None else g
+        lead, cols = ref.shape[:-2], ref.shape[-1]
+        if slot == "out":
+            out = (ref.new_empty if self.out_covered else ref.new_zeros)(*lead, self.out_size, cols)
+        elif slot == "a":
+            out = ref.new_empty(*lead, self.numel)
+        else:
+            out = (ref.new_empty if self.in_covered else ref.new_zeros)(*lead, self.in_size, cols)
+        blocks = self.blocks
+        if self._narrow and kernels.available(ref):
+            # blocks with a side of at most 8 in one C call (rpp.nn.kernels.block_matmul); the wider
+            # ones, where torch's GEMMs are faster (measured: 0.73-0.9x in C), below
+            table = self._tables.get(ref.device)
+            if table is None:
+                table = self._tables[ref.device] = torch.tensor(self._narrow, dtype=torch.long).reshape(-1, 6)
+            a, b = {"out": (w, x), "b": (w, g), "a": (g, x)}[slot]
+            kernels.block_matmul(slot, table, a, b, out)
+            blocks = self._wide
+        if blocks:
+            (self._loops_many if ref.dim() == 3 else self._loops)(slot, w, x, g, out, blocks)
+        return out
+
+    @staticmethod
+    def _loops(slot: str, w: Any, x: Any, g: Any, out: torch.Tensor, blocks: list) -> None:
         # Blocks are read and written as strided views of the (contiguous) operands: one call per
         # view, which is most of this function's cost at these sizes (as_strided offsets are absolute)
-        ref = x if x is not None else g
-        if ref.dim() == 3:
-            return self._compute_many(slot, w, x, g)
-        cols = ref.shape[1]
+        cols = out.shape[-1] if slot != "a" else x.shape[1]
+        o0 = out.storage_offset()
         if slot == "out":
-            y = ref.new_empty(self.out_size, cols) if self.out_covered else ref.new_zeros(self.out_size, cols)
-            w0, x0, y0 = w.storage_offset(), x.storage_offset(), y.storage_offset()
-            for off, p, q, d, s, t in self.blocks:
+            w0, x0 = w.storage_offset(), x.storage_offset()
+            for off, p, q, d, s, t in blocks:
                 n = d * cols
                 torch.mm(w.as_strided((p, q), (q, 1), w0 + off), x.as_strided((q, n), (n, 1), x0 + s * cols),
-                         out=y.as_strided((p, n), (n, 1), y0 + t * cols))
-            return y
-        if slot == "a":  # dPsi/dW = G X^T per block
-            gw = ref.new_empty(self.numel)
-            g0, x0, w0 = g.storage_offset(), x.storage_offset(), gw.storage_offset()
-            for off, p, q, d, s, t in self.blocks:
+                         out=out.as_strided((p, n), (n, 1), o0 + t * cols))
+        elif slot == "a":  # dPsi/dW = G X^T per block
+            g0, x0 = g.storage_offset(), x.storage_offset()
+            for off, p, q, d, s, t in blocks:
                 n = d * cols
                 torch.mm(g.as_strided((p, n), (n, 1), g0 + t * cols), x.as_strided((n, q), (1, n), x0 + s * cols),
-                         out=gw.as_strided((p, q), (q, 1), w0 + off))
-            return gw
-        gx = ref.new_empty(self.in_size, cols) if self.in_covered else ref.new_zeros(self.in_size, cols)
-        w0, g0, x0 = w.storage_offset(), g.storage_offset(), gx.storage_offset()
-        for off, p, q, d, s, t in self.blocks:
-            n = d * cols
-            torch.mm(w.as_strided((q, p), (1, q), w0 + off), g.as_strided((p, n), (n, 1), g0 + t * cols),
-                     out=gx.as_strided((q, n), (n, 1), x0 + s * cols))
-        return gx
+                         out=out.as_strided((p, q), (q, 1), o0 + off))
+        else:
+            w0, g0 = w.storage_offset(), g.storage_offset()
+            for off, p, q, d, s, t in blocks:
+                n = d * cols
+                torch.mm(w.as_strided((q, p), (1, q), w0 + off), g.as_strided((p, n), (n, 1), g0 + t * cols),
+                         out=out.as_strided((q, n), (n, 1), o0 + s * cols))
 
-    def _compute_many(self, slot: str, w: Any, x: Any, g: Any) -> torch.Tensor:
-        """:meth:`compute` for ``k`` maps at once: ``w`` ``(k, numel)``, activations ``(k, rows, batch)``;
+    @staticmethod
+    def _loops_many(slot: str, w: Any, x: Any, g: Any, out: torch.Tensor, blocks: list) -> None:
+        """:meth:`_loops` for ``k`` maps at once: ``w`` ``(k, numel)``, activations ``(k, rows, batch)``;
         one batched product per block for all ``k``. (Not also the one-map case: as k = 1 through here,
         with its extra views, a training step measured 1-2% slower on inertia and 4-6% on the pendulum
         HNN, whose double backward calls this most.)"""
         ref = x if x is not None else g
         k, cols = ref.shape[0], ref.shape[2]
+        o0, os_ = out.storage_offset(), out.stride(0)
         if slot == "out":
-            y = (ref.new_empty if self.out_covered else ref.new_zeros)(k, self.out_size, cols)
-            w0, x0, y0 = w.storage_offset(), x.storage_offset(), y.storage_offset()
-            ws, xs, ys = w.stride(0), x.stride(0), y.stride(0)
-            for off, p, q, d, s, t in self.blocks:
+            w0, x0, ws, xs = w.storage_offset(), x.storage_offset(), w.stride(0), x.stride(0)
+            for off, p, q, d, s, t in blocks:
                 n = d * cols
                 torch.bmm(w.as_strided((k, p, q), (ws, q, 1), w0 + off),
                           x.as_strided((k, q, n), (xs, n, 1), x0 + s * cols),
-                          out=y.as_strided((k, p, n), (ys, n, 1), y0 + t * cols))
-            return y
-        if slot == "a":
-            gw = ref.new_empty(k, self.numel)
-            g0, x0, w0 = g.storage_offset(), x.storage_offset(), gw.storage_offset()
-            gs, xs, ws = g.stride(0), x.stride(0), gw.stride(0)
-            for off, p, q, d, s, t in self.blocks:
+                          out=out.as_strided((k, p, n), (os_, n, 1), o0 + t * cols))
+        elif slot == "a":
+            g0, x0, gs, xs = g.storage_offset(), x.storage_offset(), g.stride(0), x.stride(0)
+            for off, p, q, d, s, t in blocks:
                 n = d * cols
                 torch.bmm(g.as_strided((k, p, n), (gs, n, 1), g0 + t * cols),
                           x.as_strided((k, n, q), (xs, 1, n), x0 + s * cols),
-                          out=gw.as_strided((k, p, q), (ws, q, 1), w0 + off))
-            return gw
-        gx = (ref.new_empty if self.in_covered else ref.new_zeros)(k, self.in_size, cols)
-        w0, g0, x0 = w.storage_offset(), g.storage_offset(), gx.storage_offset()
-        ws, gs, xs = w.stride(0), g.stride(0), gx.stride(0)
-        for off, p, q, d, s, t in self.blocks:
-            n = d * cols
-            torch.bmm(w.as_strided((k, q, p), (ws, 1, q), w0 + off),
-                      g.as_strided((k, p, n), (gs, n, 1), g0 + t * cols),
-                      out=gx.as_strided((k, q, n), (xs, n, 1), x0 + s * cols))
-        return gx
+                          out=out.as_strided((k, p, q), (os_, q, 1), o0 + off))
+        else:
+            w0, g0, ws, gs = w.storage_offset(), g.storage_offset(), w.stride(0), g.stride(0)
+            for off, p, q, d, s, t in blocks:
+                n = d * cols
+                torch.bmm(w.as_strided((k, q, p), (ws, 1, q), w0 + off),
+                          g.as_strided((k, p, n), (gs, n, 1), g0 + t * cols),
+                          out=out.as_strided((k, q, n), (os_, n, 1), o0 + s * cols))
