@@ -9,6 +9,7 @@ Examples:
   python bench/sac_update.py                         # mlp, rpp_policy, rpp_policy_critic at 2 threads
   python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic rpp_policy_critic+compile
   python bench/sac_update.py --batch 8                # the cost that does not grow with the batch
+  python bench/sac_update.py --per-step --rounds 8 --updates 15   # per env step, as bench/sac.py's rates
 """
 from __future__ import annotations
 
@@ -51,6 +52,21 @@ def batch_for(obs_dim: int, action_dim: int, n: int = 256) -> dict[str, torch.Te
             "terminated": torch.zeros(n)}
 
 
+def env_step_ms(env_id: str, steps: int = 2000) -> float:
+    """Milliseconds of one env step with random actions (resets included as they come)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    t = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return (time.perf_counter() - t) / steps * 1e3
+
+
 def profile_share(agent, batch, updates: int) -> tuple[float, int]:
     """(share of self CPU time in matrix products, operator calls per update)."""
     from torch.profiler import ProfilerActivity, profile
@@ -75,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--updates", type=int, default=20, help="updates per round")
     ap.add_argument("--batch", type=int, default=256,
                     help="batch size (a small one shows the part of an update that does not grow with it)")
+    ap.add_argument("--per-step", action="store_true",
+                    help="time what one env step costs: the action at batch 1, the update and the env's step "
+                         "(measured once, added); the ratios then estimate bench/sac.py's, in one process")
     args = ap.parse_args(argv)
     if args.rounds < 1 or args.updates < 1 or args.batch < 1:
         ap.error("--rounds, --updates and --batch must be >= 1")
@@ -84,18 +103,26 @@ def main(argv: list[str] | None = None) -> int:
         agent, obs_dim, action_dim = agent_for(m, args.env)
         agents[m] = (agent, batch_for(obs_dim, action_dim, args.batch))
     times: dict[str, list[float]] = {m: [] for m in agents}
+    env_ms = env_step_ms(args.env) if args.per_step else 0.0
+
+    def step(agent, batch) -> None:
+        if args.per_step:
+            agent.act(batch["obs"][:1])
+        agent.update(batch)
+
     for m, (agent, batch) in agents.items():  # warm-up (and compilation)
         for _ in range(5):
-            agent.update(batch)
+            step(agent, batch)
     for _ in range(args.rounds):
         for m, (agent, batch) in agents.items():
             t = time.perf_counter()
             for _ in range(args.updates):
-                agent.update(batch)
-            times[m].append((time.perf_counter() - t) / args.updates * 1e3)
+                step(agent, batch)
+            times[m].append((time.perf_counter() - t) / args.updates * 1e3 + env_ms)
     base = statistics.median(times[args.models[0]])
-    print(f"{args.env}, batch {args.batch}, {args.threads} thread(s), {args.rounds} x {args.updates} updates per model")
-    print(f"{'model':<20} {'update ms':>10} {'rounds':>24} {'vs ' + args.models[0]:>10} {'matmul share':>13} {'ops/update':>11}")
+    what = f"act + update + env step ({env_ms:.2f} ms)" if args.per_step else "updates"
+    print(f"{args.env}, batch {args.batch}, {args.threads} thread(s), {args.rounds} x {args.updates} {what} per model")
+    print(f"{'model':<20} {'step ms' if args.per_step else 'update ms':>10} {'rounds':>24} {'vs ' + args.models[0]:>10} {'matmul share':>13} {'ops/update':>11}")
     for m, (agent, batch) in agents.items():
         share, ops = profile_share(agent, batch, min(args.updates, 10))
         med = statistics.median(times[m])
