@@ -239,12 +239,13 @@ def _build() -> ctypes.CDLL:
         getattr(lib, f"adjoint_z_{suf}").argtypes = [p, i64, p, i64, p, p, p]
         getattr(lib, f"adjoint_t_{suf}").argtypes = [p, p, i64, p, i64, p, p]
     # the AVX2 + FMA block products where both the library and this CPU have them
-    wide = hasattr(lib, "bm_out_f32_avx2") and torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
+    variants = ["", "_avx2"] if hasattr(lib, "bm_out_f32_avx2") else [""]
+    wide = "_avx2" in variants and torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
     for suf in ("f32", "f64"):
         for slot in ("out", "in", "w"):
-            f = getattr(lib, f"bm_{slot}_{suf}_avx2" if wide else f"bm_{slot}_{suf}")
-            f.argtypes = [p, i64, p, i64, p, i64, i64, i64, p, i64]
-            setattr(lib, f"block_{slot}_{suf}", f)
+            for v in variants:
+                getattr(lib, f"bm_{slot}_{suf}{v}").argtypes = [p, i64, p, i64, p, i64, i64, i64, p, i64]
+            setattr(lib, f"block_{slot}_{suf}", getattr(lib, f"bm_{slot}_{suf}{'_avx2' if wide else ''}"))
     return lib
 
 
