@@ -393,6 +393,43 @@ def test_prior_protocol_is_public():
     assert float(prior_penalty(model).detach()) == pytest.approx(6.0 + 6.0)
 
 
+@pytest.mark.parametrize("include_bias", [True, False])
+def test_prior_penalty_groups_equal_the_per_tensor_sum(include_bias):
+    """prior_penalty sums each variance's tensors in one product (rpp's layers declare
+    own_prior_groups): the value and its gradient equal the per-tensor sum of |t|^2 / (2 var)."""
+    from rpp.groups import SO
+    from rpp.nn import RPPEMLP, BiLinear, RPPGatedNonlinearity, RPPLinear
+    from rpp.nn.priors import gaussian_penalty
+    from rpp.reps import Scalar, V
+
+    G = SO(3)
+    torch.manual_seed(0)
+    model = RPPEMLP(2 * V + Scalar, V, G, ch=24, num_layers=2, equiv_prior_var=7.0, basic_prior_var=3.0,
+                    bilinear_prior_var=5.0).double()
+    ref = 0.0
+    for m in model.modules():
+        if isinstance(m, RPPLinear):
+            ref = ref + m.weight_coeff.pow(2).sum() / 14 + m.weight_basic.pow(2).sum() / 6
+            if include_bias:
+                ref = ref + m.bias_coeff.pow(2).sum() / 14 + m.bias_basic.pow(2).sum() / 6
+        elif isinstance(m, RPPGatedNonlinearity):
+            ref = ref + m.weight_basic.pow(2).sum() / 6
+        elif isinstance(m, BiLinear):
+            ref = ref + sum(p.pow(2).sum() for p in m.parameters()) / 10
+    pen = model.prior_penalty(include_bias=include_bias)
+    torch.testing.assert_close(pen, ref, rtol=1e-12, atol=0)
+    params = list(model.parameters())
+    for a, b in zip(torch.autograd.grad(pen, params, allow_unused=True, materialize_grads=True),
+                    torch.autograd.grad(ref, params, allow_unused=True, materialize_grads=True)):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-15)
+    # one layer alone, and tensors of two dtypes (summed one by one)
+    lin = model.network[0].linear
+    torch.testing.assert_close(lin.own_prior_penalty(include_bias),
+                               sum(gaussian_penalty(ts, v) for v, ts in lin.own_prior_groups(include_bias)))
+    mixed = gaussian_penalty([torch.ones(3), torch.ones(2, dtype=torch.float64)], 0.5)
+    assert float(mixed) == 5.0
+
+
 def test_emlp_takes_no_rpp_only_arguments():
     """EMLP has no free path: it refuses basic_prior_var instead of ignoring it; RPPEMLP passes its
     value to every RPP layer."""

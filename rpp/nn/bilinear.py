@@ -482,11 +482,15 @@ class BiLinear(nn.Module):
         w = self._forward_autograd(xt, eye)                           # (out, b n)
         return w.reshape(self.out_features, b, n).permute(1, 0, 2).reshape(*lead, self.out_features, n)
 
+    def own_prior_groups(self, include_bias: bool = True) -> list:
+        """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
+        return [(self.prior_var, list(self.parameters()))]
+
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        from .priors import gaussian_penalty
+        from .priors import grouped_penalty
 
-        return gaussian_penalty(list(self.parameters()), self.prior_var)
+        return grouped_penalty(self.own_prior_groups(include_bias))
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""

@@ -7,7 +7,7 @@ from typing import Any, Callable
 import torch
 from torch import nn
 
-from .priors import DEFAULT_BASIC_PRIOR_VAR, RPP_INIT_SCALE, gaussian_penalty
+from .priors import DEFAULT_BASIC_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups, grouped_penalty
 
 __all__ = ["swish", "gated", "gate_indices", "num_gates", "GatedNonlinearity", "RPPGatedNonlinearity"]
 
@@ -191,9 +191,13 @@ class RPPGatedNonlinearity(GatedNonlinearity):
         gain = (1.0 + self.weight_basic.detach()).unsqueeze(1)
         return lambda xt: torch.nn.functional.silu(xt).mul_(gain)
 
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
+        """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
+        return [(self.basic_prior_var, [self.weight_basic])]
+
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        return gaussian_penalty([self.weight_basic], self.basic_prior_var)
+        return grouped_penalty(self.own_prior_groups(include_bias))
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""

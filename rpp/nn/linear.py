@@ -12,8 +12,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from .basis import HomBasis
-from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_SCALE,
-                     gaussian_penalty)
+from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups,
+                     grouped_penalty)
 
 __all__ = ["EquivariantLinear", "RPPLinear", "frozen_weights"]
 
@@ -183,10 +183,14 @@ class EquivariantLinear(nn.Module):
         b = bias.detach().unsqueeze(1)
         return lambda xt: torch.addmm(b, w, xt)
 
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
+        """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
+        params = [self.weight_coeff] + ([self.bias_coeff] if include_bias and self.bias_coeff is not None else [])
+        return [(self.prior_var, params)]
+
     def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        params = [self.weight_coeff] + ([self.bias_coeff] if include_bias and self.bias_coeff is not None else [])
-        return gaussian_penalty(params, self.prior_var)
+        return grouped_penalty(self.own_prior_groups(include_bias))
 
     def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
         """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
@@ -262,10 +266,9 @@ class RPPLinear(EquivariantLinear):
 
         return _frozen(self, "bias", (self.bias_coeff, self.bias_basic), build)
 
-    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
         basic = [self.weight_basic] + ([self.bias_basic] if include_bias and self.bias_basic is not None else [])
-        return super().own_prior_penalty(include_bias) + gaussian_penalty(basic, self.basic_prior_var)
+        return super().own_prior_groups(include_bias) + [(self.basic_prior_var, basic)]
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

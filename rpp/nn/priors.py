@@ -57,6 +57,7 @@ __all__ = [
     "wd_from_prior_var",
     "prior_var_from_wd",
     "gaussian_penalty",
+    "grouped_penalty",
     "prior_penalty",
 ]
 
@@ -90,11 +91,32 @@ def gaussian_penalty(tensors: Iterable[torch.Tensor], prior_var: float | None) -
     """``sum |t|^2 / (2 prior_var)`` over ``tensors``; 0 for a flat prior (``prior_var=None``)."""
     if prior_var is None:
         return 0.0
+    ts = list(tensors)
+    if len(ts) > 1 and all(t.dtype == ts[0].dtype and t.device == ts[0].device for t in ts):
+        # one product for all of them: two autograd nodes instead of two per tensor (a network's
+        # prior is ~20 tensors, evaluated at every training step)
+        flat = torch.cat([t.reshape(-1) for t in ts])
+        return torch.dot(flat, flat) / (2.0 * prior_var)
     total: torch.Tensor | float = 0.0
-    for t in tensors:
+    for t in ts:
         flat = t.reshape(-1)
         total = total + torch.dot(flat, flat)  # one pass, no temporary
     return total / (2.0 * prior_var)
+
+
+PriorGroups = list[tuple[float | None, list[torch.Tensor]]]
+
+
+def grouped_penalty(groups: PriorGroups) -> torch.Tensor | float:
+    """``sum |t|^2 / (2 var)`` over ``(var, tensors)`` groups, one :func:`gaussian_penalty` per variance."""
+    by_var: dict[float, list[torch.Tensor]] = {}
+    for var, ts in groups:
+        if var is not None:
+            by_var.setdefault(var, []).extend(ts)
+    total: torch.Tensor | float = 0.0
+    for var, ts in by_var.items():
+        total = total + gaussian_penalty(ts, var)
+    return total
 
 
 def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor | float:
@@ -104,10 +126,19 @@ def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor |
     log prior of its own parameters (not its children's; see the module docstring for what rpp's
     layers include), and any model built of such layers gets the sum. A submodule is counted once
     even when it is reachable twice. (``_prior_penalty``, the name before rpp 0.2, is still read.)
+    Both are methods, looked up on the layer's class. rpp's layers also define ``own_prior_groups(include_bias=True)``, their tensors as ``(prior
+    variance, tensors)`` groups: those are summed with one product per variance for the whole model.
     """
+    groups: PriorGroups = []
     total: torch.Tensor | float = 0.0
     for m in model.modules():
-        own = getattr(m, "own_prior_penalty", None) or getattr(m, "_prior_penalty", None)
+        # looked up on the class: a Module's own __getattr__ makes every miss cost an exception
+        cls = type(m)
+        own_groups = getattr(cls, "own_prior_groups", None)
+        if own_groups is not None:
+            groups += own_groups(m, include_bias=include_bias)
+            continue
+        own = getattr(cls, "own_prior_penalty", None) or getattr(cls, "_prior_penalty", None)
         if own is not None:
-            total = total + own(include_bias=include_bias)
-    return total
+            total = total + own(m, include_bias=include_bias)
+    return grouped_penalty(groups) + total if groups else total

@@ -68,6 +68,8 @@ class SAC(nn.Module):
         self.critic_opt = _adam(self.critic.parameters(), self.cfg)
         self.alpha_opt = _adam([self.log_alpha], self.cfg)
         self.generator = generator
+        # parameter lists walked once: a module's parameters() traversal costs ~0.1 ms per call here
+        self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self._policy: tuple[tuple, Callable] | None = None  # (the actor's parameter key, its frozen forward)
@@ -85,7 +87,7 @@ class SAC(nn.Module):
             return self.actor
         # the fused optimiser step does not bump versions (update() drops the function itself); a
         # load_state_dict or .to() does, or makes new tensors
-        key = tuple((p.data_ptr(), p._version) for p in self.actor.parameters())
+        key = tuple((p.data_ptr(), p._version) for p in self._actor_params)
         if self._policy is None or self._policy[0] != key:
             self._policy = (key, build())
         return self._policy[1]
@@ -120,14 +122,16 @@ class SAC(nn.Module):
             torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
 
         # actor: the critics' weights are not trained here (no gradient is computed for them)
-        self.critic.requires_grad_(False)
+        for p in self._critic_params:
+            p.requires_grad_(False)
         mean, std = self.actor(obs)
         new_action, logp = tanh_gaussian(mean, std, self.generator)
         q_pi = self.critic(obs, new_action).min(0).values
         actor_loss = (alpha * logp - q_pi).mean() + self.actor.prior_penalty()
-        self._step(self.actor_opt, actor_loss, list(self.actor.parameters()))
+        self._step(self.actor_opt, actor_loss, self._actor_params)
         self._policy = None
-        self.critic.requires_grad_(True)
+        for p in self._critic_params:
+            p.requires_grad_(True)
 
         # temperature: alpha * (entropy - target), the entropy measured before the actor's step. Its
         # gradient in log alpha is the loss itself: set directly, clipped as clip_grad_norm_ would
