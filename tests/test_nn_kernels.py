@@ -185,7 +185,7 @@ def test_block_matmul_avx2_and_portable_variants_agree(monkeypatch, dtype):
     if not kernels.available(torch.zeros(1, dtype=dtype)):
         pytest.skip("no C compiler for the fused kernels")
     lib = kernels._lib
-    if not hasattr(lib, "bm_out_f32_avx2") or torch.backends.cpu.get_cpu_capability() not in ("AVX2", "AVX512"):
+    if not hasattr(lib, "bm_map_f32_avx2") or torch.backends.cpu.get_cpu_capability() not in ("AVX2", "AVX512"):
         pytest.skip("no AVX2 variant built, or a CPU without AVX2 (calling it would fault)")
     form = trilinear.BlockMatmul([(0, 3, 9, 1, 0, 0), (27, 4, 2, 2, 9, 5), (35, 2, 5, 3, 14, 14)],
                                  in_size=30, out_size=21)
@@ -194,8 +194,8 @@ def test_block_matmul_avx2_and_portable_variants_agree(monkeypatch, dtype):
     suf = "f32" if dtype == torch.float32 else "f64"
     results = []
     for variant in ("", "_avx2"):
-        for slot in ("out", "in", "w"):
-            monkeypatch.setattr(lib, f"block_{slot}_{suf}", getattr(lib, f"bm_{slot}_{suf}{variant}"))
+        for name in ("map", "w"):
+            monkeypatch.setattr(lib, f"block_{name}_{suf}", getattr(lib, f"bm_{name}_{suf}{variant}"))
         results.append([form.compute("out", w, x, None), form.compute("b", w, None, g), form.compute("a", None, x, g)])
     tol = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
     for a, b in zip(*results):

@@ -133,28 +133,18 @@ static inline ATTR void combo_##SUF(T* out, const T* c, int64_t cs, const T* row
         for (int64_t b = 0; b < n; ++b) out[b] += cj * r[b];                                    \
     }                                                                                           \
 }                                                                                               \
-/* y = W x per block */                                                                         \
-ATTR void bm_out_##SUF(const T* w, int64_t ws, const T* x, int64_t xs, T* y, int64_t ys,       \
-                       int64_t k, int64_t B, const int64_t* blocks, int64_t nb) {               \
+/* y = W x per block (transpose 0: src the input x, dst the output y), or gx = W^T g (transpose 1:   \
+   src the output gradient g, dst the input gradient gx) */                                     \
+ATTR void bm_map_##SUF(const T* w, int64_t ws, const T* src, int64_t ss, T* dst, int64_t ds,    \
+                       int64_t k, int64_t B, const int64_t* blocks, int64_t nb, int64_t transpose) { \
     for (int64_t kk = 0; kk < k; ++kk) for (int64_t l = 0; l < nb; ++l) {                       \
         const int64_t* m = blocks + 6 * l;                                                      \
         int64_t p = m[1], q = m[2], n = m[3] * B;                                               \
         const T* W = w + kk * ws + m[0];                                                        \
-        const T* X = x + kk * xs + m[4] * B;                                                    \
-        T* Y = y + kk * ys + m[5] * B;                                                          \
-        for (int64_t i = 0; i < p; ++i) combo_##SUF(Y + i * n, W + i * q, 1, X, n, q);          \
-    }                                                                                           \
-}                                                                                               \
-/* gx = W^T g per block */                                                                      \
-ATTR void bm_in_##SUF(const T* w, int64_t ws, const T* g, int64_t gs, T* gx, int64_t xs,       \
-                      int64_t k, int64_t B, const int64_t* blocks, int64_t nb) {                \
-    for (int64_t kk = 0; kk < k; ++kk) for (int64_t l = 0; l < nb; ++l) {                       \
-        const int64_t* m = blocks + 6 * l;                                                      \
-        int64_t p = m[1], q = m[2], n = m[3] * B;                                               \
-        const T* W = w + kk * ws + m[0];                                                        \
-        const T* G = g + kk * gs + m[5] * B;                                                    \
-        T* X = gx + kk * xs + m[4] * B;                                                         \
-        for (int64_t j = 0; j < q; ++j) combo_##SUF(X + j * n, W + j, q, G, n, p);              \
+        const T* S = src + kk * ss + m[transpose ? 5 : 4] * B;                                  \
+        T* D = dst + kk * ds + m[transpose ? 4 : 5] * B;                                        \
+        if (transpose) for (int64_t j = 0; j < q; ++j) combo_##SUF(D + j * n, W + j, q, S, n, p); \
+        else for (int64_t i = 0; i < p; ++i) combo_##SUF(D + i * n, W + i * q, 1, S, n, q);     \
     }                                                                                           \
 }                                                                                               \
 /* gw = g x^T per block: each entry a dot product over d B columns */                           \
@@ -239,13 +229,13 @@ def _build() -> ctypes.CDLL:
         getattr(lib, f"adjoint_z_{suf}").argtypes = [p, i64, p, i64, p, p, p]
         getattr(lib, f"adjoint_t_{suf}").argtypes = [p, p, i64, p, i64, p, p]
     # the AVX2 + FMA block products where both the library and this CPU have them
-    variants = ["", "_avx2"] if hasattr(lib, "bm_out_f32_avx2") else [""]
+    variants = ["", "_avx2"] if hasattr(lib, "bm_map_f32_avx2") else [""]
     wide = "_avx2" in variants and torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
     for suf in ("f32", "f64"):
-        for slot in ("out", "in", "w"):
+        for name, extra in (("map", [i64]), ("w", [])):
             for v in variants:
-                getattr(lib, f"bm_{slot}_{suf}{v}").argtypes = [p, i64, p, i64, p, i64, i64, i64, p, i64]
-            setattr(lib, f"block_{slot}_{suf}", getattr(lib, f"bm_{slot}_{suf}{'_avx2' if wide else ''}"))
+                getattr(lib, f"bm_{name}_{suf}{v}").argtypes = [p, i64, p, i64, p, i64, i64, i64, p, i64] + extra
+            setattr(lib, f"block_{name}_{suf}", getattr(lib, f"bm_{name}_{suf}{'_avx2' if wide else ''}"))
     return lib
 
 
@@ -324,13 +314,12 @@ def block_matmul(slot: str, blocks: torch.Tensor, a: torch.Tensor, b: torch.Tens
     gradient, ``b`` the input). ``blocks``: int64 ``(n, 6)`` rows ``(offset, p, q, d, in_start,
     out_start)``; every operand contiguous in its last two dimensions (one map: ``(numel,)`` weights,
     ``(rows, B)`` activations). Rows of ``out`` no block writes are left as they are."""
-    f = getattr(_lib, f"block_{_BLOCK_SLOTS[slot]}_{_suffix(out)}")
+    f = getattr(_lib, f"block_{'w' if slot == 'a' else 'map'}_{_suffix(out)}")
+    extra = () if slot == "a" else (int(slot == "b"),)  # the map or its transpose
     if b.dim() == 3:
         f(a.data_ptr(), a.stride(0), b.data_ptr(), b.stride(0), out.data_ptr(), out.stride(0), b.shape[0],
-          b.shape[2], blocks.data_ptr(), blocks.shape[0])
+          b.shape[2], blocks.data_ptr(), blocks.shape[0], *extra)
     else:  # one map: (numel,) weights, (rows, B) activations
-        f(a.data_ptr(), 0, b.data_ptr(), 0, out.data_ptr(), 0, 1, b.shape[1], blocks.data_ptr(), blocks.shape[0])
+        f(a.data_ptr(), 0, b.data_ptr(), 0, out.data_ptr(), 0, 1, b.shape[1], blocks.data_ptr(), blocks.shape[0],
+          *extra)
     return out
-
-
-_BLOCK_SLOTS = {"out": "out", "b": "in", "a": "w"}
