@@ -36,6 +36,14 @@ def hidden_reps(ch: int | Any | Sequence[int | Any], group: Any, num_layers: int
     return [one(ch)] * num_layers
 
 
+def _features_first(fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """``fn`` (features-first, ``(in, batch) -> (out, batch)``) on ``x`` ``(*, in)``: one transpose in, one
+    out, so that the bilinear layers' per-sample products are vectorised over the batch in between."""
+    lead = x.shape[:-1]
+    h = fn(x.reshape(-1, x.shape[-1]).t())
+    return h.t().reshape(*lead, h.shape[0])
+
+
 class EMLPBlock(nn.Module):
     r"""EMLP block: equivariant linear to ``gated(rep_out)``, bilinear (added), gated nonlinearity.
 
@@ -143,17 +151,15 @@ class EMLP(nn.Module):
         self.network = nn.Sequential(*blocks, head)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # features-first inside: the bilinear layers' per-sample products are then vectorised over
-        # the batch without transposing any activation (one transpose in, one out)
-        lead = x.shape[:-1]
-        h = x.reshape(-1, x.shape[-1]).t()
         # is_compiling first: a compiled graph must not guard on frozen_weights' thread-local depth
         if not torch.compiler.is_compiling() and frozen_active() and not torch.is_grad_enabled():
-            h = self._frozen_plan()(h)
-        else:
-            for layer in self.network:
-                h = layer.forward_t(h)
-        return h.t().reshape(*lead, h.shape[0])
+            return _features_first(self._frozen_plan(), x)
+        return _features_first(self._forward_t, x)
+
+    def _forward_t(self, h: torch.Tensor) -> torch.Tensor:
+        for layer in self.network:
+            h = layer.forward_t(h)
+        return h
 
     def frozen_forward(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """:meth:`forward` with this moment's weights bound in: a plain function of dense matrices that
@@ -161,13 +167,7 @@ class EMLP(nn.Module):
         two updates, as an RPP actor's at every env step: build it once after each update."""
         with torch.no_grad():
             plan = self._build_plan()
-
-        def forward(x: torch.Tensor) -> torch.Tensor:
-            lead = x.shape[:-1]
-            h = plan(x.reshape(-1, x.shape[-1]).t())
-            return h.t().reshape(*lead, h.shape[0])
-
-        return forward
+        return lambda x: _features_first(plan, x)
 
     def _frozen_plan(self) -> Callable[[torch.Tensor], torch.Tensor]:
         # Inside frozen_weights the whole network is one function of dense matrices, rebuilt only when

@@ -126,8 +126,9 @@ def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor |
     log prior of its own parameters (not its children's; see the module docstring for what rpp's
     layers include), and any model built of such layers gets the sum. A submodule is counted once
     even when it is reachable twice. (``_prior_penalty``, the name before rpp 0.2, is still read.)
-    Both are methods, looked up on the layer's class. rpp's layers also define ``own_prior_groups(include_bias=True)``, their tensors as ``(prior
-    variance, tensors)`` groups: those are summed with one product per variance for the whole model.
+    Both are methods, looked up on the layer's class. rpp's layers also define
+    ``own_prior_groups(include_bias=True)``, their tensors as ``(prior variance, tensors)`` groups:
+    those are summed with one product per variance for the whole model.
     """
     groups: PriorGroups = []
     total: torch.Tensor | float = 0.0

@@ -64,14 +64,14 @@ class SAC(nn.Module):
         self.critic_target = copy.deepcopy(critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(self.cfg.init_temperature)))
         self.target_entropy = (-action_dim / 2 if self.cfg.target_entropy is None else self.cfg.target_entropy)
-        self.actor_opt = _adam(self.actor.parameters(), self.cfg)
-        self.critic_opt = _adam(self.critic.parameters(), self.cfg)
-        self.alpha_opt = _adam([self.log_alpha], self.cfg)
-        self.generator = generator
         # parameter lists walked once: a module's parameters() traversal costs ~0.1 ms per call here
         self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
+        self.actor_opt = _adam(self._actor_params, self.cfg)
+        self.critic_opt = _adam(self._critic_params, self.cfg)
+        self.alpha_opt = _adam([self.log_alpha], self.cfg)
+        self.generator = generator
         self._policy: tuple[tuple, Callable] | None = None  # (the actor's parameter key, its frozen forward)
 
     @property
