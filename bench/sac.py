@@ -151,15 +151,24 @@ def main() -> int:
             rates[c].append(run_case(c, args))
             print(f"round {r + 1}: {c:18s} {rates[c][-1]:7.1f} env steps/s", file=sys.stderr, flush=True)
     med = {c: statistics.median(v) for c, v in rates.items()}
-    print(f"\n{args.env}, {args.threads} threads, batch 256, 1 update per step, median of {args.repeats} round(s)")
+    print(f"\n{args.env}, {args.threads} threads, batch 256, 1 update per step, median of {args.repeats} round(s);")
+    print("ratios: the median over rounds of each round's ratio (the runs of one round are minutes apart, so")
+    print("the machine's drift between rounds cancels), with their range")
     print("| case | env steps/s | / our mlp | / sb3 |")
     print("|---|---|---|---|")
     for c in cases:
-        vs_mlp = f"{med[c] / med['mlp']:.2f}" if "mlp" in med else "-"
-        vs_sb3 = f"{med[c] / med['sb3']:.2f}" if "sb3" in med else "-"
-        print(f"| {c} | {med[c]:.1f} | {vs_mlp} | {vs_sb3} |")
+        print(f"| {c} | {med[c]:.1f} | {_ratio(rates, c, 'mlp')} | {_ratio(rates, c, 'sb3')} |")
     _print_actor(actor_batch1(args.env, args.threads))
     return 0
+
+
+def _ratio(rates: dict[str, list[float]], case: str, base: str) -> str:
+    """``case / base`` per round: median (min-max), or "-" when ``base`` was not run."""
+    if base not in rates:
+        return "-"
+    per_round = [a / b for a, b in zip(rates[case], rates[base])]
+    med = statistics.median(per_round)
+    return f"{med:.2f}" if len(per_round) == 1 else f"{med:.2f} ({min(per_round):.2f}-{max(per_round):.2f})"
 
 
 def _print_actor(a: dict[str, float]) -> None:
