@@ -370,12 +370,10 @@ def _register() -> None:
         register(g, (g,), lambda j, g=g: symmetry_table(j[g], j.get(f"{g}.metrics")),
                  f"Figure 2a, {SYMMETRY[g][0]}: MLP / EMLP / RPP with an exact and a misspecified group",
                  metric_keys=("equivariance_error",))
-    register("prior_var_windy_pendulum", ("prior_var_windy_pendulum",),
-             lambda j: ablation_table(j["prior_var_windy_pendulum"], key="val_mse"),
-             "Figure 2b, windy pendulum: RPP's val MSE over the two prior variances (the original's protocol)")
-    register("prior_var_modified_inertia", ("prior_var_modified_inertia",),
-             lambda j: ablation_table(j["prior_var_modified_inertia"]),
-             "Figure 2b, modified inertia: RPP's test MSE over the two prior variances")
+    for grid, key, _, _ in ABLATIONS:  # the summary key its figure reports, so table and figure agree
+        register(grid, (grid,), lambda j, grid=grid, key=key: ablation_table(j[grid], key=key),
+                 f"Figure 2b, {grid.removeprefix('prior_var_').replace('_', ' ')}: RPP's "
+                 f"{key.removesuffix('_mse')} MSE over the two prior variances")
     register("equivariance_learned", ("equivariance_learned",), equivariance_table,
              "RPP's learned equivariance error on inertia vs modified inertia, beside the original's",
              metric_keys=tuple(EQUIV_KEYS))

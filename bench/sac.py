@@ -3,9 +3,10 @@
 Each case runs in a fresh process, cases interleaved over ``--repeats`` rounds; a rate is the steps
 between two late progress marks over the time between them (start-up, the random-action phase and
 evaluation cancel out); a ratio is the median over rounds of the ratio within each round, whose runs
-are minutes apart (a shared machine drifts more than that between rounds). stable-baselines3 runs from its own environment (``--sb3-python``, or
-$SB3_PYTHON; see bench/sb3-requirements.txt) with the same env, batch, network and threads. Also
-times the actor at batch 1 (what every env step pays), MLP vs RPP, in this process.
+are minutes apart (a shared machine drifts more than that between rounds). stable-baselines3 runs
+from its own environment (``--sb3-python``, or $SB3_PYTHON; see bench/sb3-requirements.txt) with the
+same env, batch, network and threads. Also times the actor at batch 1 (what every env step pays),
+MLP vs RPP, in this process.
 
 Examples:
   python bench/sac.py                                       # Hopper-v5, 2 threads, every case
