@@ -16,7 +16,9 @@ has finished jobs. Writes:
   equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
   equivariance_learned.md / .csv   the error after 6, 16, 31 epochs per task, beside the original's
   symmetry.png / .pdf, symmetry_*.md / .csv   Figure 2a: each model's error with an exact and a misspecified
-                                   group (grids ``symmetry_inertia``, ``symmetry_pendulum``), every seed
+                                   group (grids ``symmetry_inertia``, ``symmetry_pendulum``), every seed;
+                                   ``symmetry_pendulum_decayed_baselines``: its MLP / EMLP with the
+                                   original runners' decay on every parameter, beside its RPP
 
 Examples:
   python -m analysis.synthetic --out figures/
@@ -190,6 +192,24 @@ def symmetry_table(jobs: pd.DataFrame, metrics: pd.DataFrame | None = None) -> p
     return pd.DataFrame(rows)
 
 
+# the original runners' comparison: MLP and EMLP with its decay on every parameter (grid of their own),
+# RPP as in the plain grid: (the decayed grid, the plain grid, the baselines' prior variance)
+DECAYED_SYMMETRY = {"symmetry_pendulum_decayed_baselines": ("symmetry_pendulum", 10.0)}
+
+
+def decayed_symmetry_table(decayed: pd.DataFrame, plain: pd.DataFrame, metrics: pd.DataFrame | None = None) -> pd.DataFrame:
+    """:func:`symmetry_table` with the MLP and EMLP jobs of ``decayed`` (a prior on every parameter, as the
+    original runners' decay) beside the RPP jobs of ``plain``; the baselines' columns say their prior."""
+    grid = decayed.grid.iloc[0]
+    plain_grid, var = DECAYED_SYMMETRY[grid]
+    base = _done(decayed)
+    base = base[base.model.isin(["mlp", "emlp"]) & (base["baseline_prior_var"] == var)]
+    rpp = _done(plain)
+    both = pd.concat([base, rpp[rpp.model == "rpp"]], ignore_index=True).assign(grid=plain_grid)
+    t = symmetry_table(both, metrics)
+    return t.rename(columns={LABELS[m]: f"{LABELS[m]}, prior var {var:g}" for m in ("mlp", "emlp")})
+
+
 def symmetry_figure(grids: dict[str, pd.DataFrame], path: Path) -> list[Path]:
     """Figure 2a: one panel per (task, model group), every seed's error per model over a box; log y."""
     panels = [(g, group, role) for g, j in grids.items() for group, role in SYMMETRY[g][2].items()
@@ -341,6 +361,14 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
             t.to_csv(out / f"{g}.csv", index=False)
             written += [out / f"{g}.md", out / f"{g}.csv"]
         written += symmetry_figure(sym, out / "symmetry")
+    for g, (plain, _) in DECAYED_SYMMETRY.items():
+        decayed = results.jobs(db, g)
+        if _done(decayed).empty or plain not in sym:
+            continue
+        t = decayed_symmetry_table(decayed, sym[plain], results.metrics(db, plain, keys=["equivariance_error"]))
+        (out / f"{g}.md").write_text(markdown(t))
+        t.to_csv(out / f"{g}.csv", index=False)
+        written += [out / f"{g}.md", out / f"{g}.csv"]
     metrics = {g: results.metrics(db, g, keys=EQUIV_KEYS + [f"free_fraction_L{i}" for i in range(8)])
                for g in dict.fromkeys(g for g, _, _ in EQUIV_TASKS)}
     if any(not m.empty for m in metrics.values()):
@@ -355,7 +383,7 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
     if not written:
         if created:
             out.rmdir()
-        grids = [*jobs, *(a[0] for a in ABLATIONS), *SYMMETRY, "equivariance_learned"]
+        grids = [*jobs, *(a[0] for a in ABLATIONS), *SYMMETRY, *DECAYED_SYMMETRY, "equivariance_learned"]
         raise SystemExit(f"analysis.synthetic: error: no finished jobs of grids {', '.join(grids)} in the database")
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")
     return written
@@ -370,6 +398,10 @@ def _register() -> None:
         register(g, (g,), lambda j, g=g: symmetry_table(j[g], j.get(f"{g}.metrics")),
                  f"Figure 2a, {SYMMETRY[g][0]}: MLP / EMLP / RPP with an exact and a misspecified group",
                  metric_keys=("equivariance_error",))
+    for g, (plain, var) in DECAYED_SYMMETRY.items():
+        register(g, (g, plain), lambda j, g=g, plain=plain: decayed_symmetry_table(j[g], j[plain], j.get(f"{plain}.metrics")),
+                 f"Figure 2a, {SYMMETRY[plain][0]}: MLP / EMLP with a prior of variance {var:g} on every parameter "
+                 "(the original runners' decay) beside RPP", metric_keys=("equivariance_error",))
     for grid, key, _, _ in ABLATIONS:  # the summary key its figure reports, so table and figure agree
         register(grid, (grid,), lambda j, grid=grid, key=key: ablation_table(j[grid], key=key),
                  f"Figure 2b, {grid.removeprefix('prior_var_').replace('_', ' ')}: RPP's "

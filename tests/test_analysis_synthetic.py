@@ -161,3 +161,27 @@ def test_symmetry_table_reads_the_logged_error_when_the_summary_lacks_it():
     with_summary.loc[(with_summary.model == "rpp") & (with_summary.group == "SO3"), "summary.equivariance_error"] = 0.5
     t = symmetry_table(with_summary, pd.DataFrame(logged))
     assert t["RPP equivariance error"].iloc[1].startswith("0.5 ± 0")
+
+
+def test_decayed_symmetry_table_puts_the_decayed_baselines_beside_the_plain_grids_rpp():
+    """symmetry_pendulum_decayed_baselines' table: MLP and EMLP from the decayed grid (the plain grid's
+    undecayed ones left out), RPP from the plain grid; the baselines' columns name their prior."""
+    from analysis.frames import spread
+    from analysis.synthetic import decayed_symmetry_table
+
+    def jobs(grid, models, offset, **extra):
+        return pd.DataFrame([{"job_id": offset + i, "grid": grid, "status": "done", "group": g, "model": m, "seed": s,
+                              "summary.test_mse": (offset + i + 1) * 1e-4, **extra}
+                             for i, (g, m, s) in enumerate((g, m, s) for g in ("O2eR3", "SO3") for m in models
+                                                           for s in (0, 1))])
+
+    plain = jobs("symmetry_pendulum", ("mlp", "emlp", "rpp"), 0)
+    decayed = jobs("symmetry_pendulum_decayed_baselines", ("mlp", "emlp"), 100, baseline_prior_var=10.0)
+    t = decayed_symmetry_table(decayed, plain)
+    assert list(t.columns[:5]) == ["task", "model group", "MLP, prior var 10", "EMLP, prior var 10", "RPP-EMLP"]
+    exact_mlp = decayed[(decayed.group == "O2eR3") & (decayed.model == "mlp")]["summary.test_mse"]
+    exact_rpp = plain[(plain.group == "O2eR3") & (plain.model == "rpp")]["summary.test_mse"]
+    assert t["MLP, prior var 10"].iloc[0].strip("*") == spread(exact_mlp, 3)
+    assert t["RPP-EMLP"].iloc[0].strip("*") == spread(exact_rpp, 3)
+    assert t["RPP-EMLP"].iloc[0].startswith("**")  # the plain RPP's errors are the smallest here
+    assert (t.seeds == "2 / 2 / 2").all()
