@@ -191,14 +191,22 @@ def main() -> int:
     names = args.table or list(TABLES)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
+    written = 0
     for name in names:
-        text = compute(name, db)
+        try:
+            text = compute(name, db)
+        except SystemExit as e:
+            if args.table:  # asked for by name: its grids must be there
+                raise
+            print(f"skipped {name}: {str(e).removeprefix('analysis.report: error: ')}", file=sys.stderr)
+            continue
+        written += 1
         if args.out:
             (args.out / f"{name}.md").write_text(text)
         else:
             print(f"## {name} ({', '.join(TABLES[name].grids)})\n\n{text}")
     if args.out:
-        print(f"{len(names)} tables -> {args.out}/")
+        print(f"{written} tables -> {args.out}/")
     return 0
 
 

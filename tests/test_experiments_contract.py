@@ -168,6 +168,14 @@ def test_cli_runs_selftest(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rpp.experiments"], env=env, cwd=tmp_path, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and re.search(r"^selftest +logs x=step", r.stdout, re.M), r.stdout
+    r = subprocess.run([sys.executable, "-m", "rpp.experiments", "selftest", "--params", "--dir", str(tmp_path / "p")],
+                       env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    from rpp.experiments import get
+
+    listed = [line.split()[0] for line in r.stdout.splitlines()[1:]]
+    assert listed == ["seed", *get("selftest").params] and not (tmp_path / "p").exists()  # listed, not run
+    assert re.search(r"^  steps +int +\d+", r.stdout, re.M), r.stdout
 
 
 def test_pending_parameters_may_be_required_and_are_left_unset():

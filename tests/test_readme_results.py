@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -49,3 +51,29 @@ def test_reference_runs_carry_their_reproducibility_record():
     assert failed.error.map(lambda e: isinstance(e, str) and "Error" in e).all()
     prov = jobs.provenance
     assert prov.map(lambda p: bool(p) and p["threads"] == 1 and bool(p["torch"]) and bool(p["cpu"])).all()
+
+
+def test_report_without_table_names_writes_the_tables_the_database_has(tmp_path):
+    """All tables at once: those whose grids the database lacks are skipped with a line saying so; a
+    table asked for by name must be there (exit 1, one line)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    db = f"sqlite:///{tmp_path / 'empty.db'}"
+    out = subprocess.run([sys.executable, "-m", "analysis.report", "--out", str(tmp_path / "t")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    written = sorted(p.stem for p in (tmp_path / "t").iterdir())
+    report._load_rl_tables()
+    done = set(results.jobs(f"sqlite:///{REF}").query("status == 'done'").grid)
+    assert written == sorted(n for n, t in report.TABLES.items() if set(t.grids) <= done)
+    assert out.stdout.strip() == f"{len(written)} tables -> {tmp_path / 't'}/"
+    skipped = [n for n in report.TABLES if n not in written]
+    assert [line.split(":")[0] for line in out.stderr.splitlines()] == [f"skipped {n}" for n in skipped]
+    out = subprocess.run([sys.executable, "-m", "analysis.report", "--db", db, "--table", "inertia"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr == f"analysis.report: error: no database at {tmp_path / 'empty.db'}\n"
+    shutil.copy(REF, tmp_path / "part.db")
+    with sqlite3.connect(tmp_path / "part.db") as con:
+        con.execute("UPDATE jobs SET grid = 'other' WHERE grid = 'inertia'")
+    out = subprocess.run([sys.executable, "-m", "analysis.report", "--db", f"sqlite:///{tmp_path / 'part.db'}",
+                          "--table", "inertia"], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and out.stderr.count("\n") == 1 and "needs finished jobs of grid 'inertia'" in out.stderr
