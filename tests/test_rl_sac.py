@@ -1,6 +1,7 @@
 """rpp.rl's SAC pieces: the tanh-Gaussian, one update step, the replay file, exact env state, RPP actors."""
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -115,6 +116,46 @@ def test_temperature_step_equals_its_autograd_form(clip):
         opt.step()
         assert torch.equal(agent.log_alpha.detach(), log_alpha.detach()), i
     assert agent.alpha != 1.0
+
+
+@pytest.mark.parametrize("max_norm", [0.5, None])
+def test_fused_step_equals_clip_grad_norm_and_adam_bit_for_bit(max_norm):
+    """SAC's optimiser step (rpp.rl.sac._FusedStep, the fused kernels without torch's per-call Python) is
+    clip_grad_norm_ + Adam(fused=True).step(): through its first step (torch's), a reloaded state, a
+    changed learning rate, and a missing gradient (torch's again)."""
+    from rpp.rl.sac import _FusedStep
+
+    torch.manual_seed(0)
+    shapes = [(7, 3), (3,), (2, 4, 5), ()]
+    ours = [torch.nn.Parameter(torch.randn(s)) for s in shapes]
+    ref = [torch.nn.Parameter(p.detach().clone()) for p in ours]
+    kw = {"lr": 3e-4, "betas": (0.5, 0.999), "eps": 1e-8, "fused": True}
+    opt, ref_opt = torch.optim.Adam(ours, **kw), torch.optim.Adam(ref, **kw)
+    step = _FusedStep(opt, ours)
+    assert step.fast
+    for i in range(12):
+        grads = [torch.randn(s) * 10 ** (i % 3) for s in shapes]
+        if i == 7:
+            grads[1] = None  # a parameter the loss did not reach
+        for ps, o in ((ours, opt), (ref, ref_opt)):
+            o.zero_grad(set_to_none=True)
+            for p, g in zip(ps, grads):
+                p.grad = None if g is None else g.clone()
+        if i == 4:  # a resume: load_state_dict makes new state tensors
+            opt.load_state_dict(copy.deepcopy(ref_opt.state_dict()))  # (state_dict() shares its tensors)
+        if i == 9:
+            for o in (opt, ref_opt):
+                o.param_groups[0]["lr"] = 1e-3
+        step(max_norm)
+        if max_norm is not None:
+            torch.nn.utils.clip_grad_norm_(ref, max_norm, foreach=True)
+        ref_opt.step()
+        for a, b in zip(ours, ref):
+            assert torch.equal(a, b), i
+        for a, b in zip(ours, ref):
+            assert all(torch.equal(opt.state[a][k], ref_opt.state[b][k]) for k in ("exp_avg", "exp_avg_sq", "step")), i
+    assert not _FusedStep(torch.optim.Adam(ours, lr=1e-3), ours).fast  # unfused: torch's calls
+    assert not _FusedStep(torch.optim.SGD(ours, lr=1e-3), ours).fast
 
 
 def test_replay_buffer_file_round_trip_and_wraparound(tmp_path):

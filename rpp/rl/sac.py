@@ -37,6 +37,52 @@ class SACConfig:
     target_entropy: float | None = None  # None: -|A| / 2
 
 
+class _FusedStep:
+    """``clip_grad_norm_(params, max_norm, foreach=True)`` then ``opt.step()`` for a fused CPU Adam over one
+    parameter list, as the kernel calls torch's own code makes for them (so bit for bit the same) without
+    its per-call Python: grouping by device and dtype, hooks, state lookups (~0.1-0.2 ms per optimiser
+    and update here, a few per cent of an MLP SAC update). Anything else (another optimiser, CUDA, a
+    missing gradient, state not yet created) goes through torch's calls."""
+
+    def __init__(self, opt: torch.optim.Optimizer, params: list[torch.Tensor]) -> None:
+        self.opt, self.params = opt, params
+        group = opt.param_groups[0] if len(opt.param_groups) == 1 else {}
+        self.fast = (type(opt) is torch.optim.Adam and group.get("fused") and len(group["params"]) == len(params)
+                     and all(a is b for a, b in zip(group["params"], params))
+                     and not (group["amsgrad"] or group["maximize"] or group["weight_decay"]
+                              or group.get("decoupled_weight_decay") or group["differentiable"])
+                     and all(p.device.type == "cpu" and p.dtype == params[0].dtype for p in params))
+        self._state: tuple | None = None  # (opt.state it was read from, exp_avgs, exp_avg_sqs, steps)
+
+    def __call__(self, max_norm: float | None) -> None:
+        grads = [p.grad for p in self.params]
+        state = self._state_lists() if self.fast and all(g is not None for g in grads) else None
+        if state is None:
+            if max_norm is not None:
+                nn.utils.clip_grad_norm_(self.params, max_norm, foreach=True)
+            self.opt.step()
+            return
+        with torch.no_grad():
+            if max_norm is not None:  # clip_grad_norm_'s own arithmetic
+                total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+                torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+            group = self.opt.param_groups[0]
+            exp_avgs, exp_avg_sqs, steps = state
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(self.params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
+                               lr=group["lr"], beta1=group["betas"][0], beta2=group["betas"][1],
+                               weight_decay=0.0, eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
+
+    def _state_lists(self) -> tuple | None:
+        st = self.opt.state  # a new dict after load_state_dict: read again then
+        if self._state is None or self._state[0] is not st:
+            if any(p not in st for p in self.params):
+                return None  # the first step creates it
+            self._state = (st, [st[p]["exp_avg"] for p in self.params], [st[p]["exp_avg_sq"] for p in self.params],
+                           [st[p]["step"] for p in self.params])
+        return self._state[1:]
+
+
 def _adam(params, cfg: SACConfig) -> torch.optim.Adam:
     params = list(params)
     kw = {"lr": cfg.lr, "betas": cfg.betas, "eps": 1e-8}
@@ -71,6 +117,9 @@ class SAC(nn.Module):
         self.actor_opt = _adam(self._actor_params, self.cfg)
         self.critic_opt = _adam(self._critic_params, self.cfg)
         self.alpha_opt = _adam([self.log_alpha], self.cfg)
+        self._steps = {id(opt): _FusedStep(opt, params) for opt, params in (
+            (self.actor_opt, self._actor_params), (self.critic_opt, self._critic_params),
+            (self.alpha_opt, [self.log_alpha]))}
         self.generator = generator
         self._policy: tuple[tuple, Callable] | None = None  # (the actor's parameter key, its frozen forward)
 
@@ -142,16 +191,14 @@ class SAC(nn.Module):
             if cfg.grad_clip is not None:
                 grad = grad * (cfg.grad_clip / (grad.abs() + 1e-6)).clamp(max=1.0)
         self.log_alpha.grad = grad
-        self.alpha_opt.step()
+        self._steps[id(self.alpha_opt)](None)
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "entropy": entropy,
                 "q": q.detach().mean()}
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.Tensor]) -> None:
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        if self.cfg.grad_clip is not None:
-            nn.utils.clip_grad_norm_(params, self.cfg.grad_clip, foreach=True)
-        opt.step()
+        self._steps[id(opt)](self.cfg.grad_clip)
 
     def training_state(self) -> dict:
         """Everything an exact resume needs: networks, targets, temperature, optimisers, RNG stream."""
