@@ -10,6 +10,7 @@ Examples:
   python bench/sac_update.py --threads 1 --models mlp rpp_policy_critic rpp_policy_critic+compile
   python bench/sac_update.py --batch 8                # the cost that does not grow with the batch
   python bench/sac_update.py --per-step --rounds 8 --updates 15   # per env step, as bench/sac.py's rates
+  python bench/sac_update.py --models mlp mlp+torchstep rpp_policy rpp_policy+torchstep   # fused steps A/B
 """
 from __future__ import annotations
 
@@ -29,7 +30,9 @@ MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::matmu
 
 
 def agent_for(case: str, env: str):
-    """The agent of ``case``: a model name, ``+compile`` for torch.compile'd RPP networks."""
+    """The agent of ``case``: a model name, ``+compile`` for torch.compile'd RPP networks, ``+torchstep``
+    for optimiser steps through torch's clip_grad_norm_ and Optimizer.step (the code before SAC's fused
+    steps; the same numbers bit for bit)."""
     from rpp.experiments import get
     from rpp.experiments.mujoco_sac import build_agent
     from rpp.rl import symmetries
@@ -42,7 +45,13 @@ def agent_for(case: str, env: str):
     probe = make(env, **sym.env_kwargs)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     probe.close()
-    return build_agent(cfg, sym, obs_dim, action_dim, "cpu"), obs_dim, action_dim
+    agent = build_agent(cfg, sym, obs_dim, action_dim, "cpu")
+    if how == "torchstep":
+        for fused in agent._steps.values():
+            fused.fast = False
+    elif how not in ("", "compile"):
+        raise ValueError(f"unknown case suffix {how!r} in {case!r} (compile, torchstep)")
+    return agent, obs_dim, action_dim
 
 
 def batch_for(obs_dim: int, action_dim: int, n: int = 256) -> dict[str, torch.Tensor]:
@@ -84,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 2)[2])
     ap.add_argument("--models", nargs="+", default=["mlp", "rpp_policy", "rpp_policy_critic"],
-                    help="models of mujoco_sac; MODEL+compile: its RPP networks torch.compile'd")
+                    help="models of mujoco_sac; MODEL+compile: its RPP networks torch.compile'd; "
+                         "MODEL+torchstep: optimiser steps through torch's own calls")
     ap.add_argument("--env", default="Hopper-v5")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=5, help="timed rounds per model (interleaved)")
@@ -100,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     agents = {}
     for m in args.models:
+        if m.partition("+")[2] not in ("", "compile", "torchstep"):
+            ap.error(f"unknown case suffix in {m!r} (compile, torchstep)")
         agent, obs_dim, action_dim = agent_for(m, args.env)
         agents[m] = (agent, batch_for(obs_dim, action_dim, args.batch))
     times: dict[str, list[float]] = {m: [] for m in agents}
