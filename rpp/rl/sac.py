@@ -56,7 +56,9 @@ class _FusedStep:
 
     def __call__(self, max_norm: float | None) -> None:
         grads = [p.grad for p in self.params]
-        state = self._state_lists() if self.fast and all(g is not None for g in grads) else None
+        # (the device again: a module's .to() moves its parameters in place, after this was built)
+        fast = self.fast and self.params[0].is_cpu and all(g is not None for g in grads)
+        state = self._state_lists() if fast else None
         if state is None:
             if max_norm is not None:
                 nn.utils.clip_grad_norm_(self.params, max_norm, foreach=True)
