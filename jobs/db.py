@@ -217,8 +217,12 @@ def resolve_url(url: str | None = None) -> str:
 _ENGINES: dict[str, Engine] = {}
 
 
-def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = False) -> Engine:
+def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = False,
+           must_exist: bool = False) -> Engine:
     """A cached engine for ``url`` with the schema created (``create``) and checked reachable.
+
+    ``must_exist``: NoDatabase unless ``url`` names an existing results database (for commands that act
+    on jobs already there: a mistyped path must not leave a new empty database behind).
 
     ``readers_ok``: for commands that only read (status, logs, results). An SQLite file that cannot
     be opened for writing (a read-only or immutable directory, a copied results.db) is then opened
@@ -229,7 +233,7 @@ def engine(url: str | None = None, *, create: bool = True, readers_ok: bool = Fa
     key = f"{os.getpid()}:{url}"
     if key in _ENGINES:
         return _ENGINES[key]
-    if readers_ok:
+    if readers_ok or must_exist:
         _exists_or_raise(url)
     try:
         eng = _engine(url, key, create, stamp=not readers_ok)

@@ -10,10 +10,11 @@ Examples:
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from . import cli
 from .db import engine
-from .transfer import FINISHED, records, source_name, write_file
+from .transfer import FINISHED, has_jobs, records, source_name, write_file
 
 
 def main() -> int:
@@ -27,11 +28,23 @@ def main() -> int:
     args = ap.parse_args()
     if args.thin is not None and args.thin < 2:
         ap.error("--thin must be >= 2")
+    out = Path(args.out)
+    if out.is_dir():
+        ap.error(f"-o {args.out}: is a directory")
+    if not out.parent.is_dir():
+        ap.error(f"-o {args.out}: directory {str(out.parent)!r} does not exist")
     eng = engine(args.db, readers_ok=True)
-    n_jobs, n_rows = write_file(args.out, records(eng, args.grid, tuple(args.status or FINISHED), args.thin),
-                                source=source_name(eng))
-    if n_jobs == 0:
-        print(f"jobs.export: warning: no matching jobs; {args.out} holds none", file=sys.stderr)
+    statuses = tuple(args.status or FINISHED)
+    if not has_jobs(eng, args.grid, statuses):
+        grids = f" of grid {', '.join(args.grid)}" if args.grid else ""
+        print(f"jobs.export: error: no {' or '.join(statuses)} jobs{grids} in the database; nothing written",
+              file=sys.stderr)
+        return 1
+    try:
+        n_jobs, n_rows = write_file(out, records(eng, args.grid, statuses, args.thin), source=source_name(eng))
+    except OSError as e:
+        print(f"jobs.export: error: cannot write {args.out}: {e.strerror}", file=sys.stderr)
+        return 1
     print(f"{n_jobs} jobs, {n_rows} metric rows -> {args.out}")
     return 0
 

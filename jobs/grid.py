@@ -99,6 +99,8 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> dict:
         text = Path(path).read_text()
     except OSError as e:
         raise GridError(source, None, f"cannot read grid file: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise GridError(source, None, "cannot read grid file: not UTF-8 text") from None
     try:
         doc = yamlconf.load(text)
     except yamlconf.TooLarge as e:

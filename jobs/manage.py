@@ -36,7 +36,7 @@ def main(action: str) -> int:
         ap.error("name job ids or --grid")
     statuses = {"cancel": ("queued", "running"), "prioritize": ("queued", "running", "failed", "cancelled")
                 }.get(action) or tuple(args.status or ("failed", "cancelled"))
-    with transaction(engine(args.db)) as conn:
+    with transaction(engine(args.db, must_exist=True)) as conn:
         ids = queue.select_ids(conn, args.grid, args.ids, statuses)
         if action == "cancel":
             n = queue.cancel_ids(conn, ids)

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from . import cli
-from .db import engine
+from .db import engine, resolve_url
 from .grid import GridError, load_specs
 from .queue import SubmitError, submit
 
@@ -37,12 +38,35 @@ def main() -> int:
         print(f"{len(specs)} jobs (dry run, nothing written)", file=sys.stderr)
         return 0
     try:
-        report = submit(engine(args.db), specs, rerun_failed=args.rerun_failed)
+        fresh = _new_sqlite_file(args.db)
+        eng = engine(args.db)
+        try:
+            report = submit(eng, specs, rerun_failed=args.rerun_failed)
+        except SubmitError:
+            if fresh is not None:  # nothing submitted: leave no empty database behind
+                eng.dispose()
+                for suffix in ("", "-wal", "-shm", "-journal"):
+                    Path(f"{fresh}{suffix}").unlink(missing_ok=True)
+            raise
     except SubmitError as e:
         print(f"jobs.submit: error: {args.grid}: {e}", file=sys.stderr)
         return 2
     print(report)
     return 0
+
+
+def _new_sqlite_file(url: str | None) -> Path | None:
+    """The SQLite file ``url`` names when it does not exist yet (this command would create it), else None."""
+    import sqlalchemy as sa
+
+    try:
+        u = sa.engine.make_url(resolve_url(url))
+    except Exception:  # noqa: BLE001 - engine() reports a bad URL in its own words
+        return None
+    if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
+        return None
+    path = Path(u.database)
+    return None if path.exists() else path
 
 
 if __name__ == "__main__":

@@ -43,6 +43,15 @@ class TransferError(ValueError):
 
 
 # --- reading a database ---------------------------------------------------------------------------
+def has_jobs(eng: Engine, grids: Iterable[str] | None = None, statuses: Iterable[str] = FINISHED) -> bool:
+    """Whether :func:`records` would yield anything."""
+    with read(eng) as conn:
+        q = sa.select(jobs.c.id).where(jobs.c.status.in_(list(statuses))).limit(1)
+        if grids:
+            q = q.where(jobs.c.grid.in_(list(grids)))
+        return conn.execute(q).first() is not None
+
+
 def records(eng: Engine, grids: Iterable[str] | None = None, statuses: Iterable[str] = FINISHED,
             thin: int | None = None) -> Iterator[dict]:
     """One record per matching job of ``eng``, in id order (see the module docstring for the fields).

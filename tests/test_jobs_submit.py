@@ -265,3 +265,26 @@ def test_concurrent_submits_of_one_grid(jq):
     assert [rc for _, _, rc in results] == [0, 0, 0], results
     assert sorted(out.split(": ", 2)[2].split(",")[0] for out, _, _ in results) == ["0 new", "0 new", "1500 new"]
     assert len(jq.jobs()) == 1500
+
+
+def test_bad_input_leaves_no_database_behind(tmp_path):
+    """A mistyped database path must not turn into a new empty database: the commands that act on jobs
+    already there refuse it, and a submit that fails on its grid removes the file it created."""
+    missing = tmp_path / "typo.db"
+    grid = tmp_path / "b.yaml"
+    grid.write_text("name: b\nexperiment: selftest\nseeds: 1\n"
+                    "needs:\n  input: {grid: a, artefact: selftest_output, match: [seed]}\n")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    for args in (["jobs.cancel", "5"], ["jobs.requeue", "5"], ["jobs.prioritize", "--priority", "1", "5"],
+                 ["jobs.submit", str(grid)]):
+        r = subprocess.run([sys.executable, "-m", *args, "--db", f"sqlite:///{missing}"], env=env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        assert_one_clean_line(r.stderr, "submit it first" if args[0] == "jobs.submit" else "no database at")
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["b.yaml"], args
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\xff\xfe\x00name: x")
+    r = subprocess.run([sys.executable, "-m", "jobs.submit", str(binary), "--dry-run"], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert_one_clean_line(r.stderr, str(binary), "not UTF-8")

@@ -146,3 +146,17 @@ def test_thinned_export_keeps_first_and_last(tmp_path):
     steps = sorted({s for k, s, _, _ in job["metrics"] if k == "y"})
     assert len(steps) == 10 and steps[0] == 0 and steps[-1] == 49
     assert all(v == s * s for k, s, v, _ in job["metrics"] if k == "y")
+
+
+def test_export_refuses_what_it_cannot_write_and_writes_nothing_for_no_jobs(source, tmp_path):
+    """No matching jobs is an error (not an empty file that looks like a result); an -o that is a
+    directory or lies in a missing one is a usage error; nothing is written in any case."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for args, code, needle in ((["--grid", "nosuch", "-o", str(out / "x.jsonl.gz")], 1, "no done or failed jobs"),
+                               (["-o", str(out / "nodir" / "x.jsonl.gz")], 2, "does not exist"),
+                               (["-o", str(out)], 2, "is a directory")):
+        r = _cli("jobs.export", "--db", source.url, *args, cwd=tmp_path)
+        assert r.returncode == code, r.stderr
+        assert needle in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr
+        assert list(out.iterdir()) == []
