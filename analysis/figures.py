@@ -156,6 +156,10 @@ def main() -> int:
     ap.add_argument("--keys", nargs="*", help="only these metric keys")
     args = ap.parse_args()
     matplotlib.use("Agg")  # files only; notebooks importing this module keep their own backend
+    known = set(results.jobs(args.db).grid) if len(args.grid) > 1 else set(args.grid)
+    missing = [g for g in args.grid if g not in known]
+    if missing:  # checked before any grid is drawn, so that nothing is half-written
+        raise SystemExit(f"analysis.figures: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
     for grid in args.grid:
         out = Path(args.out) if len(args.grid) == 1 else Path(args.out) / safe_name(grid)
         regenerate(grid, out, args.db, args.keys)

@@ -177,6 +177,8 @@ def main() -> int:
     for name in args.table or []:
         if name not in TABLES:
             ap.error(f"unknown table {name!r}; known: {', '.join(TABLES)}")
+    if (args.check or args.write) and not args.readme.is_file():
+        ap.error(f"--readme {args.readme}: no such file")
     if args.check:
         problems = check(args.readme, db)
         for p in problems:
@@ -189,24 +191,22 @@ def main() -> int:
         print(f"{args.readme}: rewrote {len(names)} tables ({', '.join(names)}) from {db}")
         return 0
     names = args.table or list(TABLES)
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-    written = 0
+    texts = {}  # every table computed before anything is written
     for name in names:
         try:
-            text = compute(name, db)
+            texts[name] = compute(name, db)
         except SystemExit as e:
             if args.table:  # asked for by name: its grids must be there
                 raise
             print(f"skipped {name}: {str(e).removeprefix('analysis.report: error: ')}", file=sys.stderr)
-            continue
-        written += 1
-        if args.out:
-            (args.out / f"{name}.md").write_text(text)
-        else:
-            print(f"## {name} ({', '.join(TABLES[name].grids)})\n\n{text}")
     if args.out:
-        print(f"{written} tables -> {args.out}/")
+        args.out.mkdir(parents=True, exist_ok=True)
+        for name, text in texts.items():
+            (args.out / f"{name}.md").write_text(text)
+        print(f"{len(texts)} tables -> {args.out}/")
+    else:
+        for name, text in texts.items():
+            print(f"## {name} ({', '.join(TABLES[name].grids)})\n\n{text}")
     return 0
 
 

@@ -330,7 +330,7 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
     """Write the tables and figures of every synthetic grid with finished jobs into ``out``; returns the
     paths written (an error, and nothing written, when no grid has any)."""
     jobs = load(db)
-    created = not out.exists()
+    created = [d for d in (out, *out.parents) if not d.exists()]  # removed again if nothing is written
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     if not all(_done(j).empty for j in jobs.values()):
@@ -381,8 +381,8 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
         t.to_csv(out / "equivariance_learned.csv", index=False)
         written += [out / "equivariance_learned.md", out / "equivariance_learned.csv"]
     if not written:
-        if created:
-            out.rmdir()
+        for d in created:
+            d.rmdir()
         grids = [*jobs, *(a[0] for a in ABLATIONS), *SYMMETRY, *DECAYED_SYMMETRY, "equivariance_learned"]
         raise SystemExit(f"analysis.synthetic: error: no finished jobs of grids {', '.join(grids)} in the database")
     print(f"wrote {', '.join(p.name for p in written)} to {out}/")

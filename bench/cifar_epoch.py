@@ -61,6 +61,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--alpha", type=int, default=2)
     args = ap.parse_args()
+    if args.threads < 1:
+        ap.error("--threads must be >= 1")
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
     torch.set_num_threads(args.threads)
     per_epoch = -(-N_TRAIN // args.batch)
     print(f"CIFAR-10 training step, RPPConvNet alpha {args.alpha}, batch {args.batch}, {args.threads} thread(s), "

@@ -141,6 +141,10 @@ def main() -> int:
     ap.add_argument("--sb3-python", default=os.environ.get("SB3_PYTHON"))
     ap.add_argument("--actor-only", action="store_true", help="only the batch-1 actor timings")
     args = ap.parse_args()
+    if args.threads < 1:
+        ap.error("--threads must be >= 1")
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
     if args.actor_only:
         _print_actor(actor_batch1(args.env, args.threads))
         return 0

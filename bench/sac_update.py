@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="time what one env step costs: the action at batch 1, the update and the env's step "
                          "(measured once, added); the ratios then estimate bench/sac.py's, in one process")
     args = ap.parse_args(argv)
+    if args.threads < 1:
+        ap.error("--threads must be >= 1")
     if args.rounds < 1 or args.updates < 1 or args.batch < 1:
         ap.error("--rounds, --updates and --batch must be >= 1")
     torch.set_num_threads(args.threads)
@@ -112,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     for m in args.models:
         if m.partition("+")[2] not in ("", "compile", "torchstep"):
             ap.error(f"unknown case suffix in {m!r} (compile, torchstep)")
-        agent, obs_dim, action_dim = agent_for(m, args.env)
+        try:
+            agent, obs_dim, action_dim = agent_for(m, args.env)
+        except ValueError as e:  # an unknown model or env (rpp.experiments' ValidationError, gymnasium's)
+            ap.error(f"{m} on {args.env}: {e}")
         agents[m] = (agent, batch_for(obs_dim, action_dim, args.batch))
     times: dict[str, list[float]] = {m: [] for m in agents}
     env_ms = env_step_ms(args.env) if args.per_step else 0.0

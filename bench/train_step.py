@@ -152,6 +152,8 @@ def main() -> None:
     ap.add_argument("--problems", nargs="+", default=["inertia", "pendulum"])
     ap.add_argument("--no-emlp", action="store_true", help="skip the emlp reference (minutes: it builds in ~1 min)")
     args = ap.parse_args()
+    if args.threads < 1:
+        ap.error("--threads must be >= 1")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 

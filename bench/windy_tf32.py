@@ -70,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
+    if args.threads < 1:
+        ap.error("--threads must be >= 1")
     if args.epochs < 1:
         ap.error("--epochs must be >= 1")
     torch.set_num_threads(args.threads)

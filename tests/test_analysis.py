@@ -64,6 +64,12 @@ def test_figures_cli_unknown_grid_is_one_line(small_db):
                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60)
     assert out.returncode != 0
     assert "no jobs of grid 'nope'" in out.stderr and "Traceback" not in out.stderr
+    # a known grid beside an unknown one: refused before anything is drawn
+    out_dir = small_db[1] / "figs_half"
+    out = subprocess.run([sys.executable, "-m", "analysis.figures", "--db", url, "--grid", "agrid", "--grid", "nope",
+                          "--out", str(out_dir)], env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 1 and "no jobs of grid 'nope'" in out.stderr and not out_dir.exists()
 
 
 NOTEBOOKS = ROOT / "analysis" / "notebooks"

@@ -71,6 +71,9 @@ def test_report_without_table_names_writes_the_tables_the_database_has(tmp_path)
     out = subprocess.run([sys.executable, "-m", "analysis.report", "--db", db, "--table", "inertia"],
                          env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stderr == f"analysis.report: error: no database at {tmp_path / 'empty.db'}\n"
+    out = subprocess.run([sys.executable, "-m", "analysis.report", "--db", db, "--out", str(tmp_path / "none")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and not (tmp_path / "none").exists()  # nothing written for bad input
     shutil.copy(REF, tmp_path / "part.db")
     with sqlite3.connect(tmp_path / "part.db") as con:
         con.execute("UPDATE jobs SET grid = 'other' WHERE grid = 'inertia'")

@@ -51,11 +51,17 @@ def main(argv=None) -> int:
         cfg = exp.validate(cfg)
     except ValidationError as e:
         ap.error(str(e))
+    import torch
+
+    try:
+        device = torch.device(args.device)
+    except RuntimeError:
+        ap.error(f"--device {args.device!r}: not a torch device (cpu, cuda, cuda:1, ...)")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        ap.error(f"--device {args.device}: CUDA is not available here")
     if args.threads is not None:
         if args.threads < 1:
             ap.error("--threads must be >= 1")
-        import torch
-
         torch.set_num_threads(args.threads)
     log = PrintLogger(args.dir, device=args.device, allow_nan=exp.allow_nan, every=args.every)
     summary = exp.run(cfg, log)
