@@ -245,6 +245,9 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
 
 def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
     jobs = results.jobs(db, grids)
+    missing = [g for g in grids or [] if jobs.empty or g not in set(jobs.grid)]
+    if missing:  # a grid asked for by name is not silently left out
+        raise SystemExit(f"analysis.images_uci: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
     images = image_table(jobs)
     if uci_jobs(jobs).empty and images.empty:
         raise SystemExit("analysis.images_uci: error: no finished uci or cifar10 jobs in the database; run "
