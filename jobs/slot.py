@@ -472,6 +472,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, help="torch CPU threads (default: $RPP_THREADS, $OMP_NUM_THREADS, torch's)")
     ap.add_argument("--progress", choices=["auto", "on", "off"], default="auto")
     args = ap.parse_args(argv)
+    for name, value, low in (("--lease", args.lease, 0), ("--poll", args.poll, 0), ("--flush", args.flush, 0)):
+        if not value > low:
+            ap.error(f"{name} must be > {low}")
+    for name, value in (("--max-jobs", args.max_jobs), ("--threads", args.threads)):
+        if value is not None and value < 1:
+            ap.error(f"{name} must be >= 1")
     progress = {"auto": None, "on": True, "off": False}[args.progress]
     try:
         slot = Slot(args.db, args.device, args.lease, args.runs_dir, args.until_empty, args.max_jobs,

@@ -93,6 +93,8 @@ def main() -> int:
         ap.error("--threads must be >= 1")
     if args.lease <= 0:
         ap.error("--lease must be > 0")
+    if args.poll <= 0:
+        ap.error("--poll must be > 0")
     try:
         slots = plan_slots(args.devices, args.workers, args.threads)
     except ValueError as e:

@@ -243,7 +243,8 @@ def test_help_and_usage_errors(tmp_path):
         ["jobs.prioritize", "1"], ["jobs.prioritize", "--priority", "x", "1"], ["jobs.prioritize", "--priority", "3"],
         ["jobs.prioritize", "--priority", str(2**31), "1"],
         ["rpp.experiments", "nosuch"], ["rpp.experiments", "selftest", "--cfg", "steps=ten"],
-        ["rpp.experiments", "selftest", "--cfg", "stepz=1"], ["rpp.experiments", "selftest", "--device", "nosuch"]]
+        ["rpp.experiments", "selftest", "--cfg", "stepz=1"], ["rpp.experiments", "selftest", "--device", "nosuch"],
+        ["jobs.worker", "--poll", "0"], ["jobs.slot", "--threads", "0"], ["jobs.slot", "--lease", "-5"]]
     results = _run_mains(tmp_path, argvs)
     assert len(results) == len(argvs)
     for r in results:
