@@ -176,6 +176,10 @@ def main() -> int:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--steps", type=int, default=20)
     args = ap.parse_args()
+    try:
+        torch.device(args.device)
+    except RuntimeError:
+        ap.error(f"--device {args.device!r}: not a torch device")
     torch.set_num_threads(1)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(f"torch {torch.__version__}: no CUDA device; checking the CPU path only")

@@ -148,6 +148,10 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--device", default="cpu")
     args = ap.parse_args()
+    try:
+        torch.device(args.device)
+    except RuntimeError:
+        ap.error(f"--device {args.device!r}: not a torch device")
     if args.threads < 1:
         ap.error("--threads must be >= 1")
     if any(k < 1 for k in args.k) or args.updates < 1 or args.rounds < 1 or args.threads < 1:

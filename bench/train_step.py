@@ -149,7 +149,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--batch", type=int, default=500)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--problems", nargs="+", default=["inertia", "pendulum"])
+    ap.add_argument("--problems", nargs="+", default=["inertia", "pendulum"], choices=["inertia", "pendulum"])
     ap.add_argument("--no-emlp", action="store_true", help="skip the emlp reference (minutes: it builds in ~1 min)")
     args = ap.parse_args()
     if args.threads < 1:
