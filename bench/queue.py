@@ -79,6 +79,8 @@ def main() -> None:
     ap.add_argument("--rows", type=int, default=200_000, help="metric rows per ingest job (2 per step)")
     ap.add_argument("--pg", default=os.environ.get("JOBS_TEST_PG_URL"))
     args = ap.parse_args()
+    if any(w < 1 for w in args.workers):
+        ap.error("--workers must be >= 1")
     kinds = ["sqlite"] + (["postgresql"] if args.pg else [])
     print(f"{'db':10s} {'slots':>5s} {'jobs/s':>8s} {'ms/job/slot':>11s} {'rows/s/slot':>12s} {'locked':>6s}")
     with tempfile.TemporaryDirectory() as tmp:

@@ -130,8 +130,10 @@ def actor_batch1(env_id: str, threads: int, calls: int = 3000) -> dict[str, floa
 
 
 def main() -> int:
+    from rpp.rl.symmetries import ENVS
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--env", default="Hopper-v5")
+    ap.add_argument("--env", default="Hopper-v5", choices=ENVS)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=2000, help="timed steps after the random phase")
     ap.add_argument("--start", type=int, default=300, help="random steps before learning")
