@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 from jobs import results
 from jobs.cli import run
 
-from .frames import curves, label, markdown, setting_columns, summary_numbers, summary_table
+from .frames import curves, label, markdown, require_grids, setting_columns, summary_numbers, summary_table
 
 
 NAMES = {"test_mse": "test MSE", "train_mse": "training MSE", "loss": "training loss (MAP objective)",
@@ -156,10 +156,8 @@ def main() -> int:
     ap.add_argument("--keys", nargs="*", help="only these metric keys")
     args = ap.parse_args()
     matplotlib.use("Agg")  # files only; notebooks importing this module keep their own backend
-    known = set(results.jobs(args.db).grid) if len(args.grid) > 1 else set(args.grid)
-    missing = [g for g in args.grid if g not in known]
-    if missing:  # checked before any grid is drawn, so that nothing is half-written
-        raise SystemExit(f"analysis.figures: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
+    if len(args.grid) > 1:  # every grid checked before any is drawn, so that nothing is half-written
+        require_grids("analysis.figures", results.jobs(args.db, args.grid), args.grid)
     for grid in args.grid:
         out = Path(args.out) if len(args.grid) == 1 else Path(args.out) / safe_name(grid)
         regenerate(grid, out, args.db, args.keys)

@@ -20,6 +20,15 @@ def setting_columns(df: pd.DataFrame, exclude=("seed",)) -> list[str]:
     return cols
 
 
+def require_grids(prog: str, jobs: pd.DataFrame, grids: list[str] | None) -> None:
+    """SystemExit naming every grid of ``grids`` that has no job in ``jobs`` (a grid asked for by name is
+    never silently left out)."""
+    have = set() if jobs.empty else set(jobs.grid)
+    missing = [g for g in grids or [] if g not in have]
+    if missing:
+        raise SystemExit(f"{prog}: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
+
+
 def label(row: pd.Series | dict, cols: list[str]) -> str:
     return ", ".join(f"{c}={row[c]}" for c in cols) if cols else "all"
 

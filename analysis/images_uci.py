@@ -30,7 +30,7 @@ from jobs import results
 from jobs.cli import run
 
 from .figures import prior_sweep_figure, save_figure
-from .frames import markdown, spread, sweep_grid
+from .frames import markdown, require_grids, spread, sweep_grid
 
 MODELS = [("conv", "conv"), ("mlp", "MLP"), ("rpp", "RPP (conv + FC)")]
 
@@ -245,9 +245,7 @@ def sweep_figures(jobs: pd.DataFrame, out: Path) -> list[Path]:
 
 def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
     jobs = results.jobs(db, grids)
-    missing = [g for g in grids or [] if jobs.empty or g not in set(jobs.grid)]
-    if missing:  # a grid asked for by name is not silently left out
-        raise SystemExit(f"analysis.images_uci: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
+    require_grids("analysis.images_uci", jobs, grids)
     images = image_table(jobs)
     if uci_jobs(jobs).empty and images.empty:
         raise SystemExit("analysis.images_uci: error: no finished uci or cifar10 jobs in the database; run "

@@ -25,7 +25,7 @@ from jobs import results
 from jobs.cli import run
 
 from .figures import save_figure
-from .frames import markdown, spread
+from .frames import markdown, require_grids, spread
 
 ARMS = [("mlp", None, "MLP"), ("rpp", "verified", "RPP (verified reps)"), ("rpp", "paper", "RPP (paper reps)")]
 
@@ -108,9 +108,7 @@ def figure(jobs: pd.DataFrame, path: Path) -> list[Path]:
 
 def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None) -> list[Path]:
     jobs = results.jobs(db, grids)
-    missing = [g for g in grids or [] if jobs.empty or g not in set(jobs.grid)]
-    if missing:  # a grid asked for by name is not silently left out
-        raise SystemExit(f"analysis.transition: error: no jobs of grid {', '.join(map(repr, missing))} in the database")
+    require_grids("analysis.transition", jobs, grids)
     jobs = jobs[jobs.experiment == "mujoco_transition"] if not jobs.empty else jobs
     if jobs.empty or not (jobs.status == "done").any():
         raise SystemExit("analysis.transition: error: no finished mujoco_transition jobs in the database; "

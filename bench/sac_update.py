@@ -47,7 +47,7 @@ def agent_for(case: str, env: str):
     probe.close()
     agent = build_agent(cfg, sym, obs_dim, action_dim, "cpu")
     if how == "torchstep":
-        for fused in agent._steps.values():
+        for fused in (agent.actor_step, agent.critic_step, agent.alpha_step):
             fused.fast = False
     elif how not in ("", "compile"):
         raise ValueError(f"unknown case suffix {how!r} in {case!r} (compile, torchstep)")

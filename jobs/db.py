@@ -190,6 +190,15 @@ def _parse(url: str) -> sa.engine.URL:
     return u
 
 
+def sqlite_file(url: str | None) -> Path | None:
+    """The file an SQLite ``url`` (resolved as :func:`resolve_url` does) names; None for other backends and
+    in-memory databases. BadDatabaseURL if ``url`` does not parse."""
+    u = _parse(resolve_url(url))
+    if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
+        return None
+    return Path(u.database)
+
+
 def _create_engine(url: str | sa.engine.URL, **kw) -> Engine:
     try:
         return sa.create_engine(url, **kw)

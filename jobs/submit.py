@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from . import cli
-from .db import engine, resolve_url
+from .db import engine, sqlite_file
 from .grid import GridError, load_specs
 from .queue import SubmitError, submit
 
@@ -38,7 +38,8 @@ def main() -> int:
         print(f"{len(specs)} jobs (dry run, nothing written)", file=sys.stderr)
         return 0
     try:
-        fresh = _new_sqlite_file(args.db)
+        file = sqlite_file(args.db)
+        fresh = file if file is not None and not file.exists() else None  # this command creates it
         eng = engine(args.db)
         try:
             report = submit(eng, specs, rerun_failed=args.rerun_failed)
@@ -53,20 +54,6 @@ def main() -> int:
         return 2
     print(report)
     return 0
-
-
-def _new_sqlite_file(url: str | None) -> Path | None:
-    """The SQLite file ``url`` names when it does not exist yet (this command would create it), else None."""
-    import sqlalchemy as sa
-
-    try:
-        u = sa.engine.make_url(resolve_url(url))
-    except Exception:  # noqa: BLE001 - engine() reports a bad URL in its own words
-        return None
-    if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
-        return None
-    path = Path(u.database)
-    return None if path.exists() else path
 
 
 if __name__ == "__main__":

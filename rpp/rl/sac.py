@@ -119,9 +119,10 @@ class SAC(nn.Module):
         self.actor_opt = _adam(self._actor_params, self.cfg)
         self.critic_opt = _adam(self._critic_params, self.cfg)
         self.alpha_opt = _adam([self.log_alpha], self.cfg)
-        self._steps = {id(opt): _FusedStep(opt, params) for opt, params in (
-            (self.actor_opt, self._actor_params), (self.critic_opt, self._critic_params),
-            (self.alpha_opt, [self.log_alpha]))}
+        # each optimiser's clip + step (bench/sac_update.py's +torchstep turns their fast paths off)
+        self.actor_step = _FusedStep(self.actor_opt, self._actor_params)
+        self.critic_step = _FusedStep(self.critic_opt, self._critic_params)
+        self.alpha_step = _FusedStep(self.alpha_opt, [self.log_alpha])
         self.generator = generator
         self._policy: tuple[tuple, Callable] | None = None  # (the actor's parameter key, its frozen forward)
 
@@ -167,7 +168,7 @@ class SAC(nn.Module):
             target = reward + cfg.gamma * not_done * (next_q - alpha * next_logp)
         q = self.critic(obs, action)
         critic_loss = (q - target).pow(2).mean(1).sum() + self.critic.prior_penalty()
-        self._step(self.critic_opt, critic_loss, self._critic_params)
+        self._step(self.critic_step, critic_loss)
 
         with torch.no_grad():  # Polyak averaging of the targets, every step
             torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
@@ -179,7 +180,7 @@ class SAC(nn.Module):
         new_action, logp = tanh_gaussian(mean, std, self.generator)
         q_pi = self.critic(obs, new_action).min(0).values
         actor_loss = (alpha * logp - q_pi).mean() + self.actor.prior_penalty()
-        self._step(self.actor_opt, actor_loss, self._actor_params)
+        self._step(self.actor_step, actor_loss)
         self._policy = None
         for p in self._critic_params:
             p.requires_grad_(True)
@@ -193,14 +194,14 @@ class SAC(nn.Module):
             if cfg.grad_clip is not None:
                 grad = grad * (cfg.grad_clip / (grad.abs() + 1e-6)).clamp(max=1.0)
         self.log_alpha.grad = grad
-        self._steps[id(self.alpha_opt)](None)
+        self.alpha_step(None)
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "entropy": entropy,
                 "q": q.detach().mean()}
 
-    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.Tensor]) -> None:
-        opt.zero_grad(set_to_none=True)
+    def _step(self, step: _FusedStep, loss: torch.Tensor) -> None:
+        step.opt.zero_grad(set_to_none=True)
         loss.backward()
-        self._steps[id(opt)](self.cfg.grad_clip)
+        step(self.cfg.grad_clip)
 
     def training_state(self) -> dict:
         """Everything an exact resume needs: networks, targets, temperature, optimisers, RNG stream."""
