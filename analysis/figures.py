@@ -142,6 +142,16 @@ def regenerate(grid: str, out: Path, db: str | None = None, keys: list[str] | No
     return written
 
 
+def require_keys(db: str | None, grid: str, keys: list[str]) -> None:
+    """SystemExit naming each of ``keys`` that is neither a logged metric nor a summary metric of ``grid``."""
+    jobs = results.jobs(db, grid)
+    have = set(results.metrics(db, grid, keys).key) | {c.removeprefix("summary.") for c in jobs.columns
+                                                       if c.startswith("summary.")}
+    missing = [k for k in keys if k not in have]
+    if missing:
+        raise SystemExit(f"analysis.figures: error: no metric {', '.join(map(repr, missing))} in grid {grid!r}")
+
+
 def safe_name(grid: str) -> str:
     """``grid`` as one path component inside the output directory (a grid named ``../x`` stays inside)."""
     return re.sub(r"[^A-Za-z0-9._=-]", "_", grid).lstrip(".") or "grid"
@@ -156,8 +166,11 @@ def main() -> int:
     ap.add_argument("--keys", nargs="*", help="only these metric keys")
     args = ap.parse_args()
     matplotlib.use("Agg")  # files only; notebooks importing this module keep their own backend
-    if len(args.grid) > 1:  # every grid checked before any is drawn, so that nothing is half-written
+    if len(args.grid) > 1 or args.keys:  # every grid and key checked before any is drawn: nothing half-written
         require_grids("analysis.figures", results.jobs(args.db, args.grid), args.grid)
+    if args.keys:
+        for grid in args.grid:
+            require_keys(args.db, grid, args.keys)
     for grid in args.grid:
         out = Path(args.out) if len(args.grid) == 1 else Path(args.out) / safe_name(grid)
         regenerate(grid, out, args.db, args.keys)

@@ -71,11 +71,16 @@ def ablation_table(jobs: pd.DataFrame) -> pd.DataFrame:
 
 
 def regenerate(out: Path, db: str | None = None, grid: str = "inertia",
-               ablation_grid: str = "inertia_prior_ablation") -> list[Path]:
-    """Write the table and figures into ``out``; returns the paths written."""
+               ablation_grid: str | None = None) -> list[Path]:
+    """Write the table and figures into ``out``; returns the paths written. The prior-ablation figure is
+    drawn from ``ablation_grid`` (which must then exist), by default from ``inertia_prior_ablation`` if the
+    database has it."""
     jobs = results.jobs(db, grid)
     if jobs.empty:
         raise SystemExit(f"analysis.inertia: error: no jobs of grid {grid!r} in the database")
+    abl_jobs = results.jobs(db, ablation_grid or "inertia_prior_ablation")
+    if ablation_grid is not None and abl_jobs.empty:
+        raise SystemExit(f"analysis.inertia: error: no jobs of grid {ablation_grid!r} in the database")
     out.mkdir(parents=True, exist_ok=True)
     written = []
     path = out / "inertia_table.md"
@@ -94,7 +99,6 @@ def regenerate(out: Path, db: str | None = None, grid: str = "inertia",
     plt.close(fig)
     written.append(path)
 
-    abl_jobs = results.jobs(db, ablation_grid)
     if not abl_jobs.empty:
         abl = ablation(abl_jobs)
         fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
@@ -121,7 +125,8 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--db", metavar="URL", help="database URL (default: $JOBS_DB, else sqlite:///results.db)")
     ap.add_argument("--grid", default="inertia", help="the inertia grid's name (default: inertia)")
-    ap.add_argument("--ablation-grid", default="inertia_prior_ablation")
+    ap.add_argument("--ablation-grid", metavar="GRID",
+                    help="the prior-ablation grid's name (default: inertia_prior_ablation, if the database has it)")
     ap.add_argument("--out", default="figures", help="output directory (default: figures)")
     args = ap.parse_args()
     matplotlib.use("Agg")

@@ -145,6 +145,9 @@ def main() -> None:
     ap.add_argument("--no-emlp", action="store_true", help="skip the emlp reference even if it is installed")
     ap.add_argument("--only", nargs="+", default=None, help="run the cases whose name contains any of these")
     args = ap.parse_args()
+    unknown = [w for w in args.only or [] if not any(w in name for name in _cases())]
+    if unknown:
+        ap.error(f"--only {' '.join(unknown)}: no case matches (cases: {', '.join(_cases())})")
     py = None if args.no_emlp else emlp_python()
     threads = int(os.environ.get("EMLP_THREADS", "1"))
     cap = float(os.environ.get("EMLP_CAP", "120"))

@@ -12,6 +12,7 @@ Examples:
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -46,13 +47,19 @@ def loss(model, data, ts, atol: float, adjoint: bool) -> torch.Tensor:
 
 
 def main() -> int:
-    torch.set_num_threads(1)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as a worker slot)")
+    ap.add_argument("--models", nargs="+", choices=("mlp", "emlp"), default=["mlp", "emlp"])
+    args = ap.parse_args()
+    if args.threads < 1:
+        ap.error(f"--threads must be at least 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     G = O2eR3()
     data = torch.as_tensor(make_chunks(500, 0, 0.01), dtype=torch.float32)
     ts = torch.arange(5, dtype=torch.float32) * 0.2
     settings = [("ours: backprop, atol 1e-4", 1e-4, False), ("backprop, atol 1.4e-8", 1.4e-8, False),
                 ("adjoint, atol 1e-4", 1e-4, True), ("original: adjoint, atol 1.4e-8", 1.4e-8, True)]
-    for name in ("mlp", "emlp"):
+    for name in args.models:
         torch.manual_seed(0)
         cfg = {"ch": 128, "num_layers": 3, "bilinear_rank": 0, "equiv_prior_var": 100.0, "basic_prior_var": 10.0}
         model = build_model(name, (4 * V)(G), Scalar(G), G, cfg, hamiltonian=True)

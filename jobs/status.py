@@ -10,6 +10,8 @@ Examples:
 """
 from __future__ import annotations
 
+import sys
+
 import sqlalchemy as sa
 
 from . import cli
@@ -95,7 +97,15 @@ def main() -> int:
     ap = cli.parser("jobs.status", __doc__)
     ap.add_argument("--grid", help="only this grid")
     args = ap.parse_args()
-    print(report(engine(args.db, readers_ok=True), args.grid))
+    eng = engine(args.db, readers_ok=True)
+    if args.grid:
+        with read(eng) as conn:
+            grids = conn.execute(sa.select(jobs.c.grid).distinct().order_by(jobs.c.grid)).scalars().all()
+        if args.grid not in grids:  # a misspelt name is an error, not an empty report
+            known = f" (it has {', '.join(grids)})" if grids else " (it has none)"
+            print(f"jobs.status: error: no grid {args.grid!r} in the database{known}", file=sys.stderr)
+            return 1
+    print(report(eng, args.grid))
     return 0
 
 

@@ -72,6 +72,29 @@ def test_figures_cli_unknown_grid_is_one_line(small_db):
     assert out.returncode == 1 and "no jobs of grid 'nope'" in out.stderr and not out_dir.exists()
 
 
+def test_misspelt_names_are_one_line_and_write_nothing(small_db):
+    """A metric key or grid name the database lacks is an error, not an empty figure or report."""
+    url, tmp = small_db
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out_dir = tmp / "figs_keys"
+    out = subprocess.run([sys.executable, "-m", "analysis.figures", "--db", url, "--grid", "agrid", "--keys", "y",
+                          "nosuch", "--out", str(out_dir)], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "no metric 'nosuch' in grid 'agrid'" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr and not out_dir.exists()
+    out = subprocess.run([sys.executable, "-m", "analysis.figures", "--db", url, "--grid", "agrid", "--keys", "y",
+                          "final_y", "--out", str(out_dir)], env=env, capture_output=True, text=True, timeout=60)
+    # a summary metric counts as a key too
+    assert out.returncode == 0 and (out_dir / "y.png").exists() and not (out_dir / "x.png").exists(), out.stderr
+    assert "final_y" in (out_dir / "summary.md").read_text()
+    out = subprocess.run([sys.executable, "-m", "jobs.status", "--db", url, "--grid", "nope"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and out.stdout == ""
+    assert out.stderr.strip() == "jobs.status: error: no grid 'nope' in the database (it has agrid)"
+    out = subprocess.run([sys.executable, "-m", "jobs.status", "--db", url, "--grid", "agrid"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("grid") and "agrid" in out.stdout, out.stderr
+
+
 NOTEBOOKS = ROOT / "analysis" / "notebooks"
 
 
@@ -124,6 +147,11 @@ def test_inertia_table_and_figures(inertia_db):
     assert [r.split(" | ")[0] for r in abl[2:]] == ["| 0.001", "| 1.0"]
     for name in ("inertia_test_mse.png", "inertia_prior_ablation.png"):
         assert (tmp / "figs" / name).read_bytes()[:4] == b"\x89PNG"
+    # an ablation grid asked for by name must exist (the default one is drawn only if present)
+    out = subprocess.run([sys.executable, "-m", "analysis.inertia", "--db", url, "--ablation-grid", "nosuch",
+                          "--out", str(tmp / "figs_abl")], env={**os.environ, "PYTHONPATH": str(ROOT)},
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and "no jobs of grid 'nosuch'" in out.stderr and not (tmp / "figs_abl").exists()
 
 
 def test_inertia_notebook_executes(inertia_db, monkeypatch):
