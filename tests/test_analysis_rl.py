@@ -40,7 +40,7 @@ def test_smoke_grid_runs_every_model(sac_db):
             "steps_per_s", "actor_free_fraction", "critic_free_fraction"} <= keys
     free = m[(m.key == "actor_free_fraction")].value
     assert ((free > 0) & (free < 0.5)).all()  # the free path exists, and stays small early on
-    assert (jobs["summary.steps"] == 2000).all()
+    assert (jobs["summary.steps"] == 1500).all()
 
 
 def test_rl_cli_writes_tables_and_figures(sac_db):
@@ -52,7 +52,7 @@ def test_rl_cli_writes_tables_and_figures(sac_db):
     assert table[0].startswith("| env | model | final return | best return | seeds | steps |")
     rows = [r.split(" | ")[1] for r in table[2:]]
     assert rows == ["MLP", "RPP policy", "RPP policy + critic"]
-    assert "±" in table[2] and table[2].endswith("| 2 | 2000 |")  # two MLP seeds: a spread
+    assert "±" in table[2] and table[2].endswith("| 2 | 1500 |")  # two MLP seeds: a spread
     t4 = (tmp / "figs" / "rl_table4.md").read_text()
     assert "(0.5, 0.999)" in t4 and "(0.9, 0.999)" in t4 and "0.005" in t4
     for name in ("rl_figure6.png", "rl_figure5.png"):
@@ -90,7 +90,7 @@ def test_transition_smoke_grid_reads_the_sac_buffer(transition_db):
     jobs = results.jobs(url, "mujoco_transition_smoke")
     assert list(jobs.status) == ["done", "done"], jobs.error.tolist()
     assert jobs.replay_buffer.str.endswith("replay_buffer.npz").all()
-    assert (jobs["summary.transitions"] == 2000).all() and jobs["summary.rollout_err_h10"].gt(0).all()
+    assert (jobs["summary.transitions"] == 1500).all() and jobs["summary.rollout_err_h10"].gt(0).all()
 
 
 def test_transition_cli_and_notebook(transition_db, monkeypatch):

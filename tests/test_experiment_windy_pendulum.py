@@ -101,8 +101,8 @@ def test_original_protocol_splits_one_pool_and_reports_val(tmp_path):
     from rpp.reps import Scalar
 
     exp = get("windy_pendulum")
-    cfg = exp.validate({**TINY, "model": "rpp", "protocol": "original", "epochs": 2, "checkpoint_every": 0,
-                        "equiv_prior_var": 100.0, "basic_prior_var": 10.0})
+    cfg = exp.validate({**TINY, "model": "rpp", "protocol": "original", "epochs": 1, "num_layers": 1,
+                        "checkpoint_every": 0, "equiv_prior_var": 100.0, "basic_prior_var": 10.0})
     out = exp.run(cfg, PrintLogger(tmp_path / "o", every=10**9))
     assert set(out) >= {"val_mse", "test_mse"} and out["val_mse"] != out["test_mse"]
     assert "val_mse" not in exp.run(exp.validate({**TINY, "epochs": 1, "checkpoint_every": 0}),

@@ -1,4 +1,4 @@
-# Seconds on 2 CPU cores: the transition models on the smoke SAC grid's 2,000-step buffer
+# Seconds on 2 CPU cores: the transition models on the smoke SAC grid's 1,500-step buffer
 # (grids/smoke/mujoco_sac.yaml, which publishes it), at toy size. Checks the pipeline, not the models.
 name: mujoco_transition_smoke
 experiment: mujoco_transition

@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from .datacache import cached_array
 from .experiment import Experiment, Param
 from .models import build_model
 from .params import group_param, model_params, prior_params, training_params
@@ -117,6 +118,18 @@ def make_pool_original(n: int, seed: int, wind_scale: float, chunk_len: int = 5,
     return np.stack([zs[i, s:s + chunk_len] for i, s in enumerate(starts)])
 
 
+def original_pool(wind_scale: float, chunk_len: int = 5, dt: float = 0.2) -> np.ndarray:
+    """The ``protocol: original`` pool, ``make_pool_original(POOL_SIZE, POOL_SEED, ...)``, made once per
+    machine and torch / torchdiffeq version and then read from the rpp data cache (it costs ~25 s a job)."""
+    import torch
+    import torchdiffeq
+
+    key = {"n": POOL_SIZE, "seed": POOL_SEED, "wind_scale": float(wind_scale), "chunk_len": int(chunk_len),
+           "dt": float(dt), "torch": torch.__version__, "torchdiffeq": torchdiffeq.__version__}
+    return cached_array("windy-pool-original", key,
+                        lambda: make_pool_original(POOL_SIZE, POOL_SEED, wind_scale, chunk_len, dt))
+
+
 def flow(model, z0, ts, method: str, rtol: float):
     """States ``(T, batch, 12)`` of the model's Hamiltonian flow from ``z0`` at times ``ts``."""
     from torchdiffeq import odeint
@@ -140,7 +153,7 @@ def run(cfg: dict, log) -> dict:
     if original:  # one pool, a random train / val / test split of it per trial; the paper reported val
         if n_tr + 2 * n_te > POOL_SIZE:
             raise ValueError(f"protocol original: n_train + 2 n_test must be at most the pool's {POOL_SIZE}")
-        pool = make_pool_original(POOL_SIZE, POOL_SEED, cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
+        pool = original_pool(cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
         pick = np.random.default_rng(1000 + cfg["seed"]).permutation(POOL_SIZE)
         data = torch.as_tensor(pool[pick[:n_tr + 2 * n_te]], dtype=torch.float32, device=device)
         train, val, test = data[:n_tr], data[n_tr:n_tr + n_te], data[n_tr + n_te:]
