@@ -14,7 +14,6 @@ from rpp.reps import (Scalar, T, V, Vector, canonicalize_basis, equivariance_err
                       uniform_rep)
 from tests.test_solver import brute_force_nullspace
 
-torch.set_num_threads(1)
 DT = torch.float64
 
 

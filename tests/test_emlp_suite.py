@@ -16,7 +16,6 @@ from rpp.groups import (C, D, GL, O, S, SL, SO, SO11p, SO13, SO13p, O13, Sp, Z, 
 from rpp.nn import BiLinear
 from rpp.reps import T, V, uniform_rep
 
-torch.set_num_threads(1)
 DT = torch.float64
 N = 5
 FULL = os.environ.get("RPP_EMLP_SUITE") == "full"

@@ -6,7 +6,6 @@ from rpp.groups import (D, GL, O, S, SL, SO, SO13, Z, BlockProduct, DirectProduc
                         SO2eR3, Trivial)
 from tests.zoo import GROUPS
 
-torch.set_num_threads(1)
 
 
 @pytest.mark.parametrize("name,G", GROUPS, ids=[n for n, _ in GROUPS])

@@ -20,7 +20,6 @@ from zoo import MUJOCO
 gym = pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")
 
-torch.set_num_threads(1)
 
 
 def _rho(rep, g):

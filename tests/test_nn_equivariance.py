@@ -10,7 +10,6 @@ from rpp.reps import Scalar, T, V, uniform_rep
 from rpp.testing import assert_equivariant
 from zoo import GROUPS, PAPER, SMALL_REPS
 
-torch.set_num_threads(1)
 
 GROUP_IDS = [n for n, _ in GROUPS]
 GROUP_BY_ID = dict(GROUPS)

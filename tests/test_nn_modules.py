@@ -17,7 +17,6 @@ from rpp.nn import (EMLP, MLP, MLPH, RPPEMLP, ConvNet, EquivariantLinear, HomBas
                     kernels, off_equivariant_fraction, prior_var_from_wd, wd_from_prior_var)
 from rpp.reps import Scalar, V, clear_memory_cache, set_cache_dir
 
-torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
 G = O(3)
 RIN, ROUT = (5 * Scalar + 5 * V)(G), (V ** 2)(G)

@@ -8,7 +8,6 @@ from rpp.groups import O
 from rpp.nn import EMLP, MLP, RPPEMLP, equivariance_error, wd_from_prior_var, prior_var_from_wd
 from rpp.reps import Scalar, V
 
-torch.set_num_threads(1)
 
 
 def inertia_data(n: int, gen: torch.Generator, k: int = 5) -> tuple[torch.Tensor, torch.Tensor]:

@@ -6,7 +6,6 @@ from rpp.groups import O, S, SL, SO, O2eR3, BlockProduct
 from rpp.reps import BlockV, PseudoScalar, Scalar, T, V, hom_blocks, uniform_rep
 from tests.zoo import GROUPS, LARGE, SMALL_REPS, MIRROR, SWAP, MUJOCO, ant_group
 
-torch.set_num_threads(1)
 DT = torch.float64
 CASES = [(gn, G, rn, r) for gn, G in GROUPS for rn, r in SMALL_REPS.items()
          if gn not in LARGE or rn in ("V", "Vd", "PV")]

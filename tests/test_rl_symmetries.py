@@ -20,7 +20,6 @@ from rpp.reps import Rep
 from rpp.rl import symmetries
 from rpp.rl.symmetries import ENVS, VARIANTS
 
-torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
 ALL = [(e, v) for e in ENVS for v in VARIANTS]
 ACTION_DIMS = {"Hopper-v5": 3, "HalfCheetah-v5": 6, "Walker2d-v5": 6, "Swimmer-v5": 2, "Ant-v5": 8, "Humanoid-v5": 17}

@@ -14,7 +14,6 @@ from rpp.reps import cache as rcache
 from rpp.testing import assert_equivariant
 from tests.zoo import GROUPS, LARGE, SMALL_REPS, PAPER, MUJOCO
 
-torch.set_num_threads(1)
 DT = torch.float64
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
