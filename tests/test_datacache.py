@@ -90,3 +90,11 @@ def test_another_process_reads_what_this_one_wrote(cache):
                          env={**os.environ, "RPP_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)})
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["float32", repr(float(np.abs(want).sum()))]
+
+
+def test_source_digest_tells_generators_apart():
+    from rpp.experiments.datacache import source_digest
+    from rpp.experiments.windy_pendulum import make_chunks, make_pool_original
+
+    assert source_digest(make_pool_original) == source_digest(make_pool_original)
+    assert source_digest(make_pool_original) != source_digest(make_chunks)

@@ -1,7 +1,8 @@
 """Disk cache of generated datasets that are expensive to make and shared by many jobs.
 
-A dataset is one numpy array named by a ``key`` (every input of the generator, plus the versions of
-what computes it, so a cached array is what a fresh run would make here). Files live in
+A dataset is one numpy array named by a ``key`` (every input of the generator, the versions of what
+computes it and :func:`source_digest` of the generator, so a cached array is what a fresh run would make
+here). Files live in
 ``<rpp cache dir>/data/NAME-<hash>.npz`` (``$RPP_CACHE_DIR`` or ``~/.cache/rpp``, as the basis cache), are
 written atomically (temporary file + ``os.replace``) and are trusted only if their key, shape, dtype and
 SHA-256 checksum match; otherwise the array is made again and the file rewritten. Loading never executes
@@ -10,6 +11,7 @@ code (``allow_pickle=False``).
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
 import tempfile
@@ -19,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["cached_array", "data_cache_path"]
+__all__ = ["cached_array", "data_cache_path", "source_digest"]
 
 _VERSION = 1
 
@@ -40,6 +42,11 @@ def cached_array(name: str, key: dict, make: Callable[[], np.ndarray]) -> np.nda
         a = np.ascontiguousarray(make())
         _save(path, _key_text(key), a)
     return a
+
+
+def source_digest(fn: Callable) -> str:
+    """A digest of ``fn``'s source code, for keys: editing a generator must not read its old data."""
+    return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()[:16]
 
 
 def _key_text(key: dict) -> str:

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from .datacache import cached_array
+from .datacache import cached_array, source_digest
 from .experiment import Experiment, Param
 from .models import build_model
 from .params import group_param, model_params, prior_params, training_params
@@ -125,7 +125,8 @@ def original_pool(wind_scale: float, chunk_len: int = 5, dt: float = 0.2) -> np.
     import torchdiffeq
 
     key = {"n": POOL_SIZE, "seed": POOL_SEED, "wind_scale": float(wind_scale), "chunk_len": int(chunk_len),
-           "dt": float(dt), "torch": torch.__version__, "torchdiffeq": torchdiffeq.__version__}
+           "dt": float(dt), "torch": torch.__version__, "torchdiffeq": torchdiffeq.__version__,
+           "code": source_digest(make_pool_original)}  # an edit of the generator is a new pool
     return cached_array("windy-pool-original", key,
                         lambda: make_pool_original(POOL_SIZE, POOL_SEED, wind_scale, chunk_len, dt))
 
