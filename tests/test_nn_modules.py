@@ -452,3 +452,26 @@ def test_free_fractions_cover_rpp_convolutions():
     a, b = float(both.conv.weight.detach().norm()), float(both.linear.weight.detach().norm())
     assert free_fractions(torch.nn.Sequential(both)) == {"0": pytest.approx(b / (a + b))}
     assert free_fractions(torch.nn.Sequential(RPPConv(1, 4, 3, image_size=4, linear=False))) == {}
+
+
+def test_free_fractions_of_a_layer_shrunk_to_zero_are_zero_not_nan():
+    """A run whose priors shrink a layer's both paths to exactly zero (the windy prior sweep at equivariant
+    variance 1, free variance 1e-5, collapses to a constant energy) has an equivariant layer, not a failed
+    metric; NaN weights still give NaN."""
+    from rpp.nn import free_fractions
+    from rpp.nn.diagnostics import free_share
+    from rpp.rl.networks import free_fraction
+
+    G = O(3)
+    m = RPPEMLP((2 * V)(G), V(G), G, ch=8, num_layers=1)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.zero_()
+    fr = free_fractions(m)
+    assert fr and set(fr.values()) == {0.0}
+    assert free_fraction(m) == 0.0
+    assert free_share(0.0, 0.0) == 0.0 and free_share(1.0, 3.0) == 0.25
+    assert free_share(float("nan"), 1.0) != free_share(float("nan"), 1.0)  # NaN
+    with torch.no_grad():
+        next(p for n, p in m.named_parameters() if n.endswith("weight_basic")).fill_(float("nan"))
+    assert any(v != v for v in free_fractions(m).values())

@@ -13,7 +13,7 @@ from .gated import RPPGatedNonlinearity
 from .linear import EquivariantLinear, RPPLinear
 
 __all__ = ["equivariance_error", "scale_adjusted_equivariance_error", "off_equivariant_fraction", "layer_report",
-           "free_fractions"]
+           "free_fractions", "free_share"]
 
 
 def off_equivariant_fraction(weight: torch.Tensor, rep_in: Any = None, rep_out: Any = None,
@@ -71,7 +71,8 @@ def layer_report(model: nn.Module, linear_reps: Mapping[str, tuple[Any, Any]] | 
 def free_fractions(model: nn.Module) -> dict[str, float]:
     r"""``|B|_F / (|A|_F + |B|_F)`` of every :class:`RPPLinear` (``A`` its equivariant weight, ``B`` the
     free one) and every :class:`RPPConv` with both paths (``A`` the convolution's weight, ``B`` the fully
-    connected one), by module name: how far each layer has left its equivariant subspace (0 at ``B = 0``)."""
+    connected one), by module name: how far each layer has left its equivariant subspace (0 at ``B = 0``,
+    also when ``A = B = 0``)."""
     from .conv import RPPConv
 
     out = {}
@@ -82,8 +83,15 @@ def free_fractions(model: nn.Module) -> dict[str, float]:
             a, b = float(m.conv.weight.norm()), float(m.linear.weight.norm())
         else:
             continue
-        out[name] = b / (a + b) if a + b > 0 else float("nan")
+        out[name] = free_share(b, a)
     return out
+
+
+def free_share(free: float, equivariant: float) -> float:
+    """``free / (equivariant + free)``; 0 for a layer whose weights are all zero (the zero map is
+    equivariant: a run whose priors shrank a layer to nothing has not failed), NaN for NaN weights."""
+    total = equivariant + free
+    return free / total if total > 0 else (0.0 if total == 0 else float("nan"))
 
 
 def _float64_basis(hb: HomBasis) -> HomBasis:

@@ -199,10 +199,11 @@ def _scale_head(net: nn.Module, scale: float) -> None:
 def free_fraction(module: nn.Module) -> float:
     """``|free| / (|equivariant| + |free|)`` of the RPP layers' weights (0 for an all-equivariant net)."""
     from rpp.nn import RPPLinear
+    from rpp.nn.diagnostics import free_share
 
     eq = free = 0.0
     for m in module.modules():
         if isinstance(m, RPPLinear):
             eq += float(m.equivariant_weight().detach().norm())
             free += float(m.weight_basic.detach().norm())
-    return free / (eq + free) if eq + free > 0 else float("nan")
+    return free_share(free, eq)
