@@ -13,13 +13,13 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from rpp.reps.cache import get_cache_dir, save_npz_atomic
 
 __all__ = ["cached_array", "data_cache_path", "source_digest"]
 
@@ -28,8 +28,6 @@ _VERSION = 1
 
 def data_cache_path(name: str, key: dict) -> Path:
     """The cache file of dataset ``name`` with ``key``."""
-    from rpp.reps.cache import get_cache_dir
-
     h = hashlib.sha256(_key_text(key).encode()).hexdigest()[:32]
     return get_cache_dir() / "data" / f"{name}-{h}.npz"
 
@@ -76,14 +74,6 @@ def _save(path: Path, key: str, a: np.ndarray) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = json.dumps({"key": key, "shape": list(a.shape), "dtype": a.dtype.str, "sha256": _checksum(a)})
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, data=a, meta=np.array(meta))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        save_npz_atomic(path, data=a, meta=np.array(meta))
     except OSError as e:  # a read-only or full cache costs time, not the run
         warnings.warn(f"rpp: could not write the data cache in {path.parent}: {e}")

@@ -101,17 +101,23 @@ def _save(atom: Atom, Q: torch.Tensor) -> None:
         a = Q.numpy()
         meta = json.dumps({"version": CACHE_VERSION, "key": atom.key, "shape": list(a.shape),
                            "sha256": _checksum(a), "atom": repr(atom)})
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, basis=a, meta=np.array(meta))
-            os.replace(tmp, cache_path(atom))
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        save_npz_atomic(cache_path(atom), basis=a, meta=np.array(meta))
     except OSError as e:
         warnings.warn(f"rpp: could not write basis cache in {d}: {e}")
+
+
+def save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+    """Write ``arrays`` to ``path`` as ``.npz`` through a temporary file in its directory and ``os.replace``:
+    a reader (or a process killed mid-write) never sees half a file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def cached_basis(atom: Atom, method: str = "auto") -> torch.Tensor:
