@@ -391,6 +391,23 @@ def test_prior_protocol_is_public():
     model = torch.nn.Sequential(mine, torch.nn.Linear(2, 2), Old(), mine)
     assert float(prior_penalty(model).detach()) == pytest.approx(6.0 + 6.0)
 
+    # or by declaring its tensors' variances through the PriorLayer mixin, as rpp's own layers do
+    from rpp.nn import BiLinear, EquivariantLinear, PriorLayer, RPPConv, RPPGatedNonlinearity, RPPLinear
+
+    class Grouped(PriorLayer, torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.a, self.b = torch.nn.Parameter(torch.ones(2)), torch.nn.Parameter(torch.ones(4))
+
+        def own_prior_groups(self, include_bias: bool = True):
+            return [(0.5, [self.a]), (None, [self.b])]  # b: flat
+
+    grouped = Grouped()
+    assert float(grouped.own_prior_penalty().detach()) == float(grouped._prior_penalty().detach()) == 2.0
+    assert float(prior_penalty(torch.nn.Sequential(mine, grouped)).detach()) == pytest.approx(6.0 + 2.0)
+    assert all(issubclass(c, PriorLayer)
+               for c in (EquivariantLinear, RPPLinear, BiLinear, RPPGatedNonlinearity, RPPConv))
+
 
 @pytest.mark.parametrize("include_bias", [True, False])
 def test_prior_penalty_groups_equal_the_per_tensor_sum(include_bias):

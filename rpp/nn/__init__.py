@@ -14,8 +14,8 @@ from .gated import GatedNonlinearity, RPPGatedNonlinearity, gate_indices, gated,
 from .hamiltonian import hamiltonian_dynamics
 from .linear import EquivariantLinear, RPPLinear, frozen_weights
 from .mlp import MLP, MLPH, Swish
-from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, prior_penalty, prior_var_from_wd,
-                     wd_from_prior_var)
+from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, PriorLayer, prior_penalty,
+                     prior_var_from_wd, wd_from_prior_var)
 from .stacked import stacked_forward
 
 __all__ = [
@@ -24,5 +24,5 @@ __all__ = [
     "off_equivariant_fraction", "EMLP", "EMLPH", "RPPEMLP", "RPPEMLPH", "EMLPBlock", "hidden_reps",
     "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
     "EquivariantLinear", "RPPLinear", "frozen_weights", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",
-    "DEFAULT_EQUIV_PRIOR_VAR", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var", "stacked_forward",
+    "DEFAULT_EQUIV_PRIOR_VAR", "PriorLayer", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var", "stacked_forward",
 ]

@@ -49,6 +49,7 @@ from torch import nn
 
 from . import kernels, trilinear
 from .linear import _frozen, frozen_active
+from .priors import PriorGroups, PriorLayer
 
 __all__ = ["BiLinear"]
 
@@ -93,7 +94,7 @@ def _views(flat: torch.Tensor, shapes: list[tuple[int, int]]) -> list[torch.Tens
     return [v.view(sh) for v, sh in zip(torch.split(flat, [a * b for a, b in shapes]), shapes)]
 
 
-class BiLinear(nn.Module):
+class BiLinear(PriorLayer, nn.Module):
     r"""Equivariant bilinear layer ``x -> W(x) x`` with ``W(x)`` built from matrix-shaped parts of ``x``.
 
     Args:
@@ -482,19 +483,9 @@ class BiLinear(nn.Module):
         w = self._forward_autograd(xt, eye)                           # (out, b n)
         return w.reshape(self.out_features, b, n).permute(1, 0, 2).reshape(*lead, self.out_features, n)
 
-    def own_prior_groups(self, include_bias: bool = True) -> list:
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
         """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
         return [(self.prior_var, list(self.parameters()))]
-
-    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        from .priors import grouped_penalty
-
-        return grouped_penalty(self.own_prior_groups(include_bias))
-
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
-        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

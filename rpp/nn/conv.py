@@ -15,7 +15,7 @@ from typing import Literal
 import torch
 from torch import nn
 
-from .priors import DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, gaussian_penalty, prior_penalty
+from .priors import DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, PriorGroups, PriorLayer, prior_penalty
 
 __all__ = ["RPPConv", "RPPConvNet", "ConvNet"]
 
@@ -24,7 +24,7 @@ def _pair(v: int | tuple[int, int]) -> tuple[int, int]:
     return (int(v), int(v)) if isinstance(v, int) else (int(v[0]), int(v[1]))
 
 
-class RPPConv(nn.Module):
+class RPPConv(PriorLayer, nn.Module):
     r"""``conv(x) + reshape(Linear(flatten(x)))``, a convolution with a fully connected residual path.
 
     Args:
@@ -93,19 +93,14 @@ class RPPConv(nn.Module):
             out = lin if out is None else out + lin
         return out
 
-    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
+        """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
         def params(m: nn.Module | None) -> list[torch.Tensor]:
             if m is None:
                 return []
             return [m.weight] + ([m.bias] if include_bias and m.bias is not None else [])
 
-        return (gaussian_penalty(params(self.conv), self.equiv_prior_var)
-                + gaussian_penalty(params(self.linear), self.basic_prior_var))
-
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
-        return self.own_prior_penalty(include_bias)
+        return [(self.equiv_prior_var, params(self.conv)), (self.basic_prior_var, params(self.linear))]
 
     def extra_repr(self) -> str:
         return (f"image_size={self.image_size}, out_size={self.out_size}, equiv_prior_var={self.equiv_prior_var}, "

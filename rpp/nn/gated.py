@@ -7,7 +7,7 @@ from typing import Any, Callable
 import torch
 from torch import nn
 
-from .priors import DEFAULT_BASIC_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups, grouped_penalty
+from .priors import DEFAULT_BASIC_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups, PriorLayer
 
 __all__ = ["swish", "gated", "gate_indices", "num_gates", "GatedNonlinearity", "RPPGatedNonlinearity"]
 
@@ -138,7 +138,7 @@ class GatedNonlinearity(nn.Module):
         return f"size={self.size}, gates={self.num_gates}"
 
 
-class RPPGatedNonlinearity(GatedNonlinearity):
+class RPPGatedNonlinearity(PriorLayer, GatedNonlinearity):
     r"""Gated nonlinearity plus a free path: ``sigmoid(gate) * x + g * swish(x)``.
 
     ``swish`` acts elementwise on every coordinate of the (non-gate) input, which is not
@@ -194,14 +194,6 @@ class RPPGatedNonlinearity(GatedNonlinearity):
     def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:
         """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
         return [(self.basic_prior_var, [self.weight_basic])]
-
-    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        return grouped_penalty(self.own_prior_groups(include_bias))
-
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
-        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return super().extra_repr() + f", basic_prior_var={self.basic_prior_var}"

@@ -12,8 +12,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .basis import HomBasis
-from .priors import (DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups,
-                     grouped_penalty)
+from .priors import DEFAULT_BASIC_PRIOR_VAR, DEFAULT_EQUIV_PRIOR_VAR, RPP_INIT_SCALE, PriorGroups, PriorLayer
 
 __all__ = ["EquivariantLinear", "RPPLinear", "frozen_weights"]
 
@@ -78,7 +77,7 @@ def _blocks(flat: torch.Tensor, shapes: list[tuple[int, int, int]]) -> list[torc
     return [v.view(sh) for v, sh in zip(torch.split(flat, sizes), shapes)]
 
 
-class EquivariantLinear(nn.Module):
+class EquivariantLinear(PriorLayer, nn.Module):
     r"""Linear map ``y = A x + b`` with ``A`` in ``Hom_G(rep_in, rep_out)`` and ``b`` G-invariant.
 
     ``A`` is parameterised by its coefficients in an orthonormal block basis (``weight_coeff``, one
@@ -187,14 +186,6 @@ class EquivariantLinear(nn.Module):
         """This module's parameters under a prior, as ``(variance, tensors)`` groups."""
         params = [self.weight_coeff] + ([self.bias_coeff] if include_bias and self.bias_coeff is not None else [])
         return [(self.prior_var, params)]
-
-    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """This module's own share of :func:`rpp.nn.priors.prior_penalty` (not its children's)."""
-        return grouped_penalty(self.own_prior_groups(include_bias))
-
-    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
-        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
-        return self.own_prior_penalty(include_bias)
 
     def extra_repr(self) -> str:
         return (f"in_features={self.in_features}, out_features={self.out_features}, "

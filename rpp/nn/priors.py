@@ -58,6 +58,7 @@ __all__ = [
     "prior_var_from_wd",
     "gaussian_penalty",
     "grouped_penalty",
+    "PriorLayer",
     "prior_penalty",
 ]
 
@@ -117,6 +118,22 @@ def grouped_penalty(groups: PriorGroups) -> torch.Tensor | float:
     for var, ts in by_var.items():
         total = total + gaussian_penalty(ts, var)
     return total
+
+
+class PriorLayer:
+    """Mixin for a layer whose own parameters carry Gaussian priors, given as ``own_prior_groups``:
+    it adds ``own_prior_penalty`` (and ``_prior_penalty``, that method's name before rpp 0.2)."""
+
+    def own_prior_groups(self, include_bias: bool = True) -> PriorGroups:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def own_prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """This module's own share of :func:`prior_penalty` (not its children's)."""
+        return grouped_penalty(self.own_prior_groups(include_bias))
+
+    def _prior_penalty(self, include_bias: bool = True) -> torch.Tensor | float:
+        """The name of :meth:`own_prior_penalty` before rpp 0.2 (kept for code written against it)."""
+        return self.own_prior_penalty(include_bias)
 
 
 def prior_penalty(model: nn.Module, include_bias: bool = True) -> torch.Tensor | float:
