@@ -80,40 +80,33 @@ def labelled(done: pd.DataFrame, baseline_decay: bool = True) -> pd.DataFrame:
                                     _column(done, "val_rows", "last"))])
 
 
-def table(jobs: pd.DataFrame) -> pd.DataFrame:
-    """dataset x model: test RMSE and NLL over seeds (the lowest mean RMSE of a data set in bold)."""
-    done = labelled(uci_jobs(jobs))
+def _model_rows(done: pd.DataFrame, metric: str, column: str, best) -> pd.DataFrame:
+    """dataset x model rows of ``summary.<metric>`` (the ``best`` of the models' means, min or max, in bold)
+    and the test NLL, over seeds."""
     rows = []
     for ds, d in done.groupby("dataset") if not done.empty else ():
-        means = {m: d.loc[d.model == m, "summary.test_rmse"].mean() for m, _ in MODELS}
-        best = min((m for m in means if pd.notna(means[m])), key=means.get, default=None)
+        means = {m: d.loc[d.model == m, f"summary.{metric}"].mean() for m, _ in MODELS}
+        top = best((m for m in means if pd.notna(means[m])), key=means.get, default=None)
         for m, label in MODELS:
             a = d[d.model == m]
             if a.empty:
                 continue
-            rmse = spread(a["summary.test_rmse"], 3)
-            rows.append({"dataset": ds, "model": label, "test RMSE": f"**{rmse}**" if m == best else rmse,
+            value = spread(a[f"summary.{metric}"], 3)
+            rows.append({"dataset": ds, "model": label, column: f"**{value}**" if m == top else value,
                          "test NLL": spread(a["summary.test_nll"], 3, bounds=False),
                          "epochs": str(int(a.epochs.iloc[0])), "seeds": str(a.seed.nunique())})
     return pd.DataFrame(rows)
+
+
+def table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """dataset x model: test RMSE and NLL over seeds (the lowest mean RMSE of a data set in bold)."""
+    return _model_rows(labelled(uci_jobs(jobs)), "test_rmse", "test RMSE", min)
 
 
 def image_table(jobs: pd.DataFrame) -> pd.DataFrame:
     """dataset x model: test accuracy (the highest mean in bold) and NLL over seeds (experiment cifar10)."""
     done = jobs[(jobs.experiment == "cifar10") & (jobs.status == "done")] if not jobs.empty else jobs
-    rows = []
-    for ds, d in done.groupby("dataset") if not done.empty else ():
-        means = {m: d.loc[d.model == m, "summary.test_accuracy"].mean() for m, _ in MODELS}
-        best = max((m for m in means if pd.notna(means[m])), key=means.get, default=None)
-        for m, label in MODELS:
-            a = d[d.model == m]
-            if a.empty:
-                continue
-            acc = spread(a["summary.test_accuracy"], 3)
-            rows.append({"dataset": ds, "model": label, "test accuracy": f"**{acc}**" if m == best else acc,
-                         "test NLL": spread(a["summary.test_nll"], 3, bounds=False),
-                         "epochs": str(int(a.epochs.iloc[0])), "seeds": str(a.seed.nunique())})
-    return pd.DataFrame(rows)
+    return _model_rows(done, "test_accuracy", "test accuracy", max)
 
 
 def numbers(jobs: pd.DataFrame) -> pd.DataFrame:
