@@ -3,8 +3,8 @@
 # see the README for the seconds per job of each model. Submit the seeds in the order to finish them:
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml seeds=[0,1] priority=-1
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml seeds=[2,3] priority=-2
-# Another env, as run here for HalfCheetah-v5 (seeds 0-1; the rest of the grid as it is):
-#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=HalfCheetah-v5 'seeds=[0,1]'
+# Another env, as run here for HalfCheetah-v5 (seeds 0-2; the rest of the grid as it is):
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=HalfCheetah-v5 'seeds=[0,1,2]'
 # The baseline on another env, for its replay buffer (mujoco_transition_cpu.yaml needs it), as run here:
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[mlp]' 'seeds=[0]' config.env=Swimmer-v5
 name: mujoco_sac_cpu
