@@ -5,6 +5,7 @@
 # basic_wd 1e-4 and equiv_wd 1e-5 on every other parameter (bilinear weights included), i.e. prior
 # variances 1 / (2 * 500 * wd) = 10 and 100. Anchors (10 trials, val split): MLP 9.36e-4, EMLP
 # 5.71e-4, RPP 3.61e-4. grids/paper/windy_pendulum.yaml is the same comparison under our protocol.
+# Trained with torch's Adam; the original trained with objax's: windy_pendulum_objax_adam.yaml.
 name: windy_pendulum_original
 experiment: windy_pendulum
 seeds: 10

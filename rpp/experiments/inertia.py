@@ -13,8 +13,8 @@ import time
 
 from .experiment import Experiment, Param
 from .models import build_model
-from .params import group_param, model_params, prior_params, training_params
-from .training import train_map
+from .params import group_param, model_params, optimizer_param, prior_params, training_params
+from .training import make_optimizer, train_map
 
 GROUPS = ("O3", "SO3", "SL3")  # SL3: the misspecified group of the paper's Figure 2a (larger than O(3))
 
@@ -59,7 +59,7 @@ def run(cfg: dict, log) -> dict:
     t0 = time.perf_counter()
     model = build_model(cfg["model"], rep_in, rep_out, G, cfg).to(device)
     build_s = time.perf_counter() - t0
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(model.parameters(), cfg)
 
     def test_mse() -> float:
         model.eval()
@@ -105,6 +105,7 @@ EXPERIMENT = Experiment(
         "n_train": Param("int", 1000, "training points", min=1),
         "n_test": Param("int", 1000, "test points", min=1),
         **training_params(epochs=500, eval_every=10),
+        **optimizer_param(),
         # basic 1e-5 measured with grids/paper/inertia_prior_ablation.yaml (modified inertia, 500 epochs):
         # test MSE 0.32 at 1e-5, 0.38 at 1e-4, 2.6 at 1e-3, 5.3-6.0 at 1e-2..1; EMLP 0.85. The original
         # code's default basic_wd = 1e2 at 1000 examples is 5e-6 in this parameterisation.

@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 from .experiment import Experiment, Param
-from .params import training_params
+from .params import optimizer_param, training_params
 
 ENVS = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Swimmer-v5", "Ant-v5", "Humanoid-v5")
 
@@ -135,7 +135,7 @@ def run(cfg: dict, log) -> dict:
     from rpp.rl import symmetries
     from rpp.rl.replay import load_transitions
 
-    from .training import train_map
+    from .training import make_optimizer, train_map
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
@@ -153,7 +153,7 @@ def run(cfg: dict, log) -> dict:
 
     net = build_net(cfg, sym, device)
     model = DeltaModel(net)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(net.parameters(), cfg)
     horizons = [h for h in cfg["horizons"] if h <= cfg["heldout_len"]]
 
     bound = cfg["clip_states"] * float(tr_x.abs().max()) if cfg["clip_states"] else None
@@ -206,5 +206,6 @@ EXPERIMENT = Experiment(
         "equiv_prior_var": Param("float", 1e6, "RPP: prior variance of the equivariant path", min=0),
         "basic_prior_var": Param("float", 3.0, "RPP: prior variance of the free path", min=0),
         **training_params(epochs=500, eval_every=25, checkpoint_every=25, batch_size=500, lr=1e-3),
+        **optimizer_param(),
     },
 )

@@ -5,6 +5,17 @@ from __future__ import annotations
 from typing import Any, Callable
 
 
+def make_optimizer(params: Any, cfg: dict) -> Any:
+    """The Adam of ``cfg["optimizer"]`` (torch's by default, or :class:`rpp.optim.ObjaxAdam`) at ``cfg["lr"]``."""
+    import torch
+
+    if cfg.get("optimizer", "adam") == "objax_adam":
+        from rpp.optim import ObjaxAdam
+
+        return ObjaxAdam(params, lr=cfg["lr"])
+    return torch.optim.Adam(params, lr=cfg["lr"])
+
+
 def train_map(model: Any, opt: Any, n: int, cfg: dict, log: Any,
               batch_mse: Callable[[Any], Any], test_mse: Callable[[], "float | dict[str, float]"],
               train_key: str = "train_mse", lr_factor: Callable[[int], float] | None = None) -> bool:

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .experiment import Experiment, Param
-from .params import training_params
+from .params import optimizer_param, training_params
 
 # the original's grids (uci_helpers.uci_reps; airfoil as its later, overriding entry)
 GRIDS = {"yacht": (3, 2), "bike": (5, 4), "breastcancer": (6, 6), "buzz": (9, 9), "concrete": (3, 3),
@@ -131,7 +131,7 @@ def run(cfg: dict, log) -> dict:
 
     from rpp.nn import free_fractions
 
-    from .training import train_map
+    from .training import make_optimizer, train_map
 
     torch.manual_seed(cfg["seed"])
     device = torch.device(log.device)
@@ -161,7 +161,7 @@ def run(cfg: dict, log) -> dict:
     Xte, yte = t(imgs[n_fit:]), t((y[n_fit:] - my) / sy)
 
     net = build_net(cfg["model"], shape, cfg, n_tr, device)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(net.parameters(), cfg)
     epochs = cfg["epochs"]
 
     def predict(x):
@@ -230,5 +230,6 @@ EXPERIMENT = Experiment(
         "baseline_decay": Param("bool", False, "conv / mlp too: conv_wd on the conv path, basic_wd on the fully "
                                 "connected one (the original's baselines had none)", since="0.4"),
         **training_params(epochs=3000, eval_every=100, checkpoint_every=500, batch_size=500, lr=1e-3),
+        **optimizer_param(),
     },
 )

@@ -12,8 +12,9 @@ with the wind ``w = wind_scale * (8, 5, 0)`` the only term that is not invariant
 integrated to 1e-9 with scipy) gives one random chunk of ``chunk_len`` = 5 states. A model is an
 energy network (MLPH / EMLPH / RPPEMLPH); its loss is the MSE between the chunk and the flow of its
 Hamiltonian vector field from the chunk's first state (torchdiffeq, through the solver), plus the
-prior penalty / n_train. Original code: 500 training chunks, bs 500, Adam 3e-3, ch 128, 3 layers;
-test MSE (10 trials) MLP 9.36e-4, EMLP 5.71e-4, RPP 3.61e-4.
+prior penalty / n_train. Original code: 500 training chunks, bs 500, objax's Adam 3e-3 (``optimizer:
+objax_adam``; torch's Adam is the default), ch 128, 3 layers; val MSE (10 trials) MLP 9.36e-4, EMLP
+5.71e-4, RPP 3.61e-4.
 """
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ import numpy as np
 from .datacache import cached_array, source_digest
 from .experiment import Experiment, Param
 from .models import build_model
-from .params import group_param, model_params, prior_params, training_params
-from .training import train_map
+from .params import group_param, model_params, optimizer_param, prior_params, training_params
+from .training import make_optimizer, train_map
 
 GROUPS = ("O2eR3", "SO2eR3", "SO3")  # SO3: misspecified (gravity leaves only O(2) about z)
 WIND = (8.0, 5.0, 0.0)
@@ -171,7 +172,7 @@ def run(cfg: dict, log) -> dict:
     t0 = time.perf_counter()
     model = build_model(cfg["model"], rep_in, Scalar(G), G, mcfg, hamiltonian=True).to(device)
     build_s = time.perf_counter() - t0
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(model.parameters(), cfg)
     bs = min(cfg["batch_size"], n_tr)
 
     def mse(batch) -> torch.Tensor:
@@ -227,5 +228,6 @@ EXPERIMENT = Experiment(
                                     "parameter (None: flat, as the original's final runner; 10 = its "
                                     "earlier runner's decay 1e-4 on all but *_basic at 500 examples)",
                                     min=0, since="0.4"),
+        **optimizer_param(),
     },
 )
