@@ -2,8 +2,9 @@
 
 The windy double spring pendulum under both protocols (``rpp.experiments.windy_pendulum``): ours
 (grid ``windy_pendulum``: fresh exact data per seed, a test set) and the original code's (grid
-``windy_pendulum_original``: its pooled data, its models, its *val* split); the prior-variance sweeps
-(grids ``prior_var_windy_pendulum``, ``prior_var_modified_inertia``) and RPP's equivariance over
+``windy_pendulum_original``: its pooled data, its models, its *val* split; ``windy_pendulum_objax_adam``: that
+and its optimiser, objax's Adam); the prior-variance sweeps
+(grids ``prior_var_windy_pendulum``, its ``_objax_adam`` twin, ``prior_var_modified_inertia``) and RPP's equivariance over
 training (grids ``equivariance_learned`` -- else ``inertia`` -- and ``windy_pendulum``), each where its grid
 has finished jobs. Writes:
 
@@ -48,6 +49,8 @@ PAPER = {"mlp": 9.36e-4, "emlp": 5.71e-4, "rpp": 3.61e-4}
 ROWS = [("windy_pendulum", "test_mse", "ours: exact data, test split"),
         ("windy_pendulum_original", "val_mse", "original protocol: val split (the paper's number)"),
         ("windy_pendulum_original", "test_mse", "original protocol: held-out test split"),
+        ("windy_pendulum_objax_adam", "val_mse", "original protocol and optimiser (objax's Adam): val split"),
+        ("windy_pendulum_objax_adam", "test_mse", "original protocol and optimiser (objax's Adam): held-out test split"),
         ("windy_pendulum_decayed_baselines", "val_mse",
          "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split")]
 WINDY_GRIDS = tuple(dict.fromkeys(g for g, _, _ in ROWS))
@@ -126,6 +129,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
 
 # prior-variance sweeps (Figure 2b): grid, the summary key reported, and the grid with MLP / EMLP references
 ABLATIONS = [("prior_var_windy_pendulum", "val_mse", "windy_pendulum_original", {}),
+             ("prior_var_windy_pendulum_objax_adam", "val_mse", "windy_pendulum_objax_adam", {}),
              ("prior_var_modified_inertia", "test_mse", "inertia", {"dataset": "modified_inertia"})]
 
 

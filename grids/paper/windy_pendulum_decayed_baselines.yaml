@@ -1,3 +1,4 @@
+# (Ruled out; the explanation found later is the optimiser: grids/paper/windy_pendulum_objax_adam.yaml.)
 # Why the paper's windy-pendulum MLP (9.36e-4) is six times worse than the same MLP under the original's
 # protocol here (1.6e-4): a test of one explanation. The table's MLP file, mlplog_basic0.0001_equiv0.0001.pkl,
 # was written by a runner with --network (the output prefix), i.e. the version of 4018c0c, and is older
