@@ -213,6 +213,13 @@ class Slot:
             queue.fail(self.eng, claim.fence, e.args[0])
             self.say(f"job {claim.id} failed: {e.args[0]}")
             return
+        unknown = sorted(set(claim.config) - set(exp.params) - {"seed"})
+        if unknown:  # submitted by newer code: this worker would run the job without those settings
+            error = (f"this worker's experiment {claim.experiment!r} has no parameter {', '.join(map(repr, unknown))}: "
+                     "the job was submitted by newer code; restart the workers on it, then jobs.requeue the job")
+            queue.fail(self.eng, claim.fence, error)
+            self.say(f"job {claim.id} failed: {error}")
+            return
         if claim.missing:
             error = "; ".join(claim.missing)
             queue.fail(self.eng, claim.fence, error)

@@ -31,6 +31,25 @@ def test_experiment_names_cannot_import_modules(tmp_path):
     assert_one_clean_line(r.stderr, "unknown experiment 'this:s'")
 
 
+def test_a_job_from_newer_code_fails_clearly_instead_of_running_without_its_settings(tmp_path):
+    """A worker started before a parameter was added would run a job that sets it as if it did not
+    (its code never reads the key): it fails the job with one line naming the key and the fix."""
+    h = JobsHarness(f"sqlite:///{tmp_path / 'r.db'}", tmp_path)
+    try:
+        h.submit(h.grid("g", seeds=2, config={"steps": 3}))
+        with h.eng.begin() as conn:  # as if a newer rpp, with a parameter this one lacks, had submitted it
+            conn.execute(sa.text("UPDATE jobs SET config = json_set(config, '$.frobnicate', 1) WHERE id = 1"))
+        out = h.run_workers()
+        first, second = h.job(1), h.job(2)
+        assert first["status"] == "failed" and second["status"] == "done", out
+        assert "has no parameter 'frobnicate'" in first["error"] and "newer code" in first["error"]
+        assert "restart the workers" in first["error"] and "\n" not in first["error"]
+        assert h.metric_count(1) == 0  # it never ran
+    finally:
+        h.close()
+        forget_engines(h.url)
+
+
 def test_cuda_devices_missing_are_refused_at_start(tmp_path):
     h = JobsHarness(f"sqlite:///{tmp_path / 'r.db'}", tmp_path)
     h.submit(h.grid("g", seeds=1))
