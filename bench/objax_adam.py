@@ -32,15 +32,15 @@ import yaml  # noqa: E402
 
 from rpp.experiments import get  # noqa: E402
 from rpp.experiments.models import build_model  # noqa: E402
-from rpp.experiments.windy_pendulum import POOL_SIZE, flow, original_pool  # noqa: E402
+from rpp.experiments.windy_pendulum import flow, original_model_cfg, original_split  # noqa: E402
 from rpp.groups import O2eR3  # noqa: E402
 from rpp.optim import ObjaxAdam  # noqa: E402
 from rpp.reps import Scalar, V  # noqa: E402
 
 
-def damping(opt: ObjaxAdam) -> np.ndarray:
-    """Per parameter entry: objax's step over torch Adam's from the same moments."""
-    out = []
+def damping_and_rms(opt: ObjaxAdam) -> tuple[np.ndarray, np.ndarray]:
+    """Per parameter entry: objax's step over torch Adam's from the same moments, and the RMS gradient."""
+    ratios, rms = [], []
     for group in opt.param_groups:
         b2, eps = group["betas"][1], group["eps"]
         for p in group["params"]:
@@ -48,15 +48,9 @@ def damping(opt: ObjaxAdam) -> np.ndarray:
             if not st:  # no gradient yet (a parameter the loss does not reach)
                 continue
             v, t = st["exp_avg_sq"], float(st["step"])
-            r = (v.sqrt() + eps * math.sqrt(1 - b2 ** t)) / (v + eps).sqrt()
-            out.append(r.reshape(-1))
-    return torch.cat(out).numpy()
-
-
-def rms_grad(opt: ObjaxAdam) -> np.ndarray:
-    b2 = opt.param_groups[0]["betas"][1]
-    return torch.cat([(opt.state[p]["exp_avg_sq"] / (1 - b2 ** float(opt.state[p]["step"]))).sqrt().reshape(-1)
-                      for g in opt.param_groups for p in g["params"] if opt.state[p]]).numpy()
+            ratios.append(((v.sqrt() + eps * math.sqrt(1 - b2 ** t)) / (v + eps).sqrt()).reshape(-1))
+            rms.append((v / (1 - b2 ** t)).sqrt().reshape(-1))
+    return torch.cat(ratios).numpy(), torch.cat(rms).numpy()
 
 
 def main() -> int:
@@ -75,12 +69,9 @@ def main() -> int:
     for name in args.models:
         cfg = exp.validate({**grid["config"], "model": name, "seed": 0})
         torch.manual_seed(0)
-        pool = original_pool(cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
-        pick = np.random.default_rng(1000).permutation(POOL_SIZE)
-        train = torch.as_tensor(pool[pick[:cfg["n_train"]]], dtype=torch.float32)
+        train = torch.as_tensor(original_split(cfg)[:cfg["n_train"]], dtype=torch.float32)
         ts = torch.arange(cfg["chunk_len"], dtype=torch.float32) * cfg["dt"]
-        mcfg = {**cfg, "bilinear_rank": 0, "bilinear_prior_var": cfg["equiv_prior_var"], "mlp_init": "xavier"}
-        model = build_model(name, (4 * V)(G), Scalar(G), G, mcfg, hamiltonian=True)
+        model = build_model(name, (4 * V)(G), Scalar(G), G, original_model_cfg(cfg), hamiltonian=True)
         opt = ObjaxAdam(model.parameters(), lr=cfg["lr"])
         for step in range(1, max(args.steps) + 1):
             err = ((flow(model, train[:, 0], ts, cfg["method"], cfg["rtol"]).transpose(0, 1) - train) ** 2).mean()
@@ -88,7 +79,7 @@ def main() -> int:
             (err + model.prior_penalty() / cfg["n_train"]).backward()
             opt.step()
             if step in args.steps:
-                r, g = damping(opt), rms_grad(opt)
+                r, g = damping_and_rms(opt)
                 print(f"{name:6} {step:5d} {float(err.detach()):10.3g} {np.mean(r < 0.5):12.2f} {np.median(r):9.2f} "
                       f"{np.median(g):16.2g}", flush=True)
     return 0

@@ -206,25 +206,23 @@ class Slot:
                 time.sleep(delay)
                 delay = min(delay * 2, 30.0)
 
+    def _refuse(self, claim: queue.Claim, error: str) -> None:
+        """Fail a job this slot cannot run, without running it."""
+        queue.fail(self.eng, claim.fence, error)
+        self.say(f"job {claim.id} failed: {error}")
+
     def run_job(self, claim: queue.Claim) -> None:
         try:
             exp = get(claim.experiment)
         except KeyError as e:
-            queue.fail(self.eng, claim.fence, e.args[0])
-            self.say(f"job {claim.id} failed: {e.args[0]}")
-            return
+            return self._refuse(claim, e.args[0])
         unknown = sorted(set(claim.config) - set(exp.params) - {"seed"})
         if unknown:  # submitted by newer code: this worker would run the job without those settings
-            error = (f"this worker's experiment {claim.experiment!r} has no parameter {', '.join(map(repr, unknown))}: "
-                     "the job was submitted by newer code; restart the workers on it, then jobs.requeue the job")
-            queue.fail(self.eng, claim.fence, error)
-            self.say(f"job {claim.id} failed: {error}")
-            return
+            return self._refuse(claim, f"this worker's experiment {claim.experiment!r} has no parameter "
+                                       f"{', '.join(map(repr, unknown))}: the job was submitted by newer code; "
+                                       "restart the workers on it, then jobs.requeue the job")
         if claim.missing:
-            error = "; ".join(claim.missing)
-            queue.fail(self.eng, claim.fence, error)
-            self.say(f"job {claim.id} failed: {error}")
-            return
+            return self._refuse(claim, "; ".join(claim.missing))
         run_dir = self.runs_dir / self.db_id / str(claim.id)
         run_dir.mkdir(parents=True, exist_ok=True)
         if claim.restart:  # a finished job run again: from scratch, not from its final checkpoint

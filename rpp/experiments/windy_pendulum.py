@@ -132,6 +132,19 @@ def original_pool(wind_scale: float, chunk_len: int = 5, dt: float = 0.2) -> np.
                         lambda: make_pool_original(POOL_SIZE, POOL_SEED, wind_scale, chunk_len, dt))
 
 
+def original_split(cfg: dict) -> np.ndarray:
+    """``protocol: original``: the seed's ``n_train + 2 n_test`` chunks of the pool (train, val, test in order)."""
+    pool = original_pool(cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
+    pick = np.random.default_rng(1000 + cfg["seed"]).permutation(POOL_SIZE)
+    return pool[pick[:cfg["n_train"] + 2 * cfg["n_test"]]]
+
+
+def original_model_cfg(cfg: dict) -> dict:
+    """``protocol: original``: the original runner's models -- emlp's full bilinear layers, decayed with the
+    equivariant weights in RPP (its penalty covered every parameter not named *_basic); objax-initialised MLPs."""
+    return {**cfg, "bilinear_rank": 0, "bilinear_prior_var": cfg["equiv_prior_var"], "mlp_init": "xavier"}
+
+
 def flow(model, z0, ts, method: str, rtol: float):
     """States ``(T, batch, 12)`` of the model's Hamiltonian flow from ``z0`` at times ``ts``."""
     from torchdiffeq import odeint
@@ -155,13 +168,9 @@ def run(cfg: dict, log) -> dict:
     if original:  # one pool, a random train / val / test split of it per trial; the paper reported val
         if n_tr + 2 * n_te > POOL_SIZE:
             raise ValueError(f"protocol original: n_train + 2 n_test must be at most the pool's {POOL_SIZE}")
-        pool = original_pool(cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
-        pick = np.random.default_rng(1000 + cfg["seed"]).permutation(POOL_SIZE)
-        data = torch.as_tensor(pool[pick[:n_tr + 2 * n_te]], dtype=torch.float32, device=device)
+        data = torch.as_tensor(original_split(cfg), dtype=torch.float32, device=device)
         train, val, test = data[:n_tr], data[n_tr:n_tr + n_te], data[n_tr + n_te:]
-        # the original runner's models: emlp's full bilinear layers, decayed with the equivariant
-        # weights in RPP (its penalty covered every parameter not named *_basic); objax-initialised MLPs
-        mcfg = {**cfg, "bilinear_rank": 0, "bilinear_prior_var": cfg["equiv_prior_var"], "mlp_init": "xavier"}
+        mcfg = original_model_cfg(cfg)
     else:
         chunks = make_chunks(n_tr + n_te, 1000 + cfg["seed"], cfg["wind_scale"], cfg["chunk_len"], cfg["dt"])
         data = torch.as_tensor(chunks, dtype=torch.float32, device=device)
