@@ -44,10 +44,13 @@ class Table:
     metric_keys: tuple[str, ...] = ()  # also pass each grid's metrics of these keys, as frames["GRID.metrics"]
 
 
-def _inertia(j):
-    from .inertia import table
+def _inertia(grid: str):
+    def build(j):
+        from .inertia import table
 
-    return table(j["inertia"])
+        return table(j[grid])
+
+    return build
 
 
 def _ablation(j):
@@ -79,7 +82,9 @@ def _rl(name):
 
 
 TABLES: dict[str, Table] = {
-    "inertia": Table(("inertia",), _inertia, "inertia and modified inertia: test MSE per model"),
+    "inertia": Table(("inertia",), _inertia("inertia"), "inertia and modified inertia: test MSE per model"),
+    "inertia_objax_adam": Table(("inertia_objax_adam",), _inertia("inertia_objax_adam"),
+                                "inertia and modified inertia trained with objax's Adam: test MSE per model"),
     "inertia_prior_ablation": Table(("inertia_prior_ablation",), _ablation,
                                     "modified inertia, RPP: test MSE against the free path's prior variance"),
     "quickstart": Table(("quickstart",), _by_model("quickstart"), "make demo's grid: modified inertia, ch 128"),

@@ -18,6 +18,8 @@ has finished jobs. Writes:
   equivariance_learned.md / .csv   the error after 6, 16, 31 epochs per task, beside the original's
   symmetry.png / .pdf, symmetry_*.md / .csv   Figure 2a: each model's error with an exact and a misspecified
                                    group (grids ``symmetry_inertia``, ``symmetry_pendulum``), every seed;
+                                   symmetry_objax_adam.png / .pdf: ``symmetry_pendulum_objax_adam`` (the
+                                   original runners' protocol and optimiser, val split);
                                    ``symmetry_pendulum_decayed_baselines``: its MLP / EMLP with the
                                    original runners' decay on every parameter, beside its RPP
 
@@ -157,7 +159,13 @@ def ablation_table(jobs: pd.DataFrame, key: str = "test_mse") -> pd.DataFrame:
 # exact and misspecified symmetry (Figure 2a): grid, the task, the summary key, and each group's role
 SYMMETRY = {"symmetry_inertia": ("inertia", "test_mse", {"O3": "exact: O(3)", "SL3": "misspecified: SL(3)"}),
             "symmetry_pendulum": ("double spring pendulum", "test_mse",
-                                  {"O2eR3": "exact: O(2) about z", "SO3": "misspecified: SO(3)"})}
+                                  {"O2eR3": "exact: O(2) about z", "SO3": "misspecified: SO(3)"}),
+            # the original runners' protocol (pooled data, val split, every model decayed) and optimiser
+            "symmetry_pendulum_objax_adam": ("double spring pendulum, original protocol and objax's Adam", "val_mse",
+                                             {"O2eR3": "exact: O(2) about z", "SO3": "misspecified: SO(3)"})}
+# the figures of Figure 2a: file name -> the grids whose panels it draws
+SYMMETRY_FIGURES = {"symmetry": ("symmetry_inertia", "symmetry_pendulum"),
+                    "symmetry_objax_adam": ("symmetry_pendulum_objax_adam",)}
 
 
 def _final_equivariance_error(done: pd.DataFrame, metrics: pd.DataFrame | None) -> pd.Series:
@@ -231,7 +239,7 @@ def symmetry_figure(grids: dict[str, pd.DataFrame], path: Path) -> list[Path]:
             ax.boxplot([v], positions=[i], widths=0.6, showfliers=False)
             ax.scatter([i] * len(v), v, s=12, color=f"C{i}", zorder=3)
         ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",
-               ylabel=f"test {key.removeprefix('test_').upper()}", title=f"{task}\n{role}")
+               ylabel=key.replace("_mse", " MSE"), title=f"{textwrap.fill(task, 40)}\n{role}")
         ax.grid(alpha=0.3, axis="y")
     return save_figure(fig, path)
 
@@ -364,7 +372,9 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
             (out / f"{g}.md").write_text(markdown(t))
             t.to_csv(out / f"{g}.csv", index=False)
             written += [out / f"{g}.md", out / f"{g}.csv"]
-        written += symmetry_figure(sym, out / "symmetry")
+        for name, grids in SYMMETRY_FIGURES.items():
+            if any(g in sym for g in grids):
+                written += symmetry_figure({g: sym[g] for g in grids if g in sym}, out / name)
     for g, (plain, _) in DECAYED_SYMMETRY.items():
         decayed = results.jobs(db, g)
         if _done(decayed).empty or plain not in sym:

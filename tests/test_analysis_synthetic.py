@@ -190,3 +190,27 @@ def test_decayed_symmetry_table_puts_the_decayed_baselines_beside_the_plain_grid
     assert t["RPP-EMLP"].iloc[0].strip("*") == spread(exact_rpp, 3)
     assert t["RPP-EMLP"].iloc[0].startswith("**")  # the plain RPP's errors are the smallest here
     assert (t.seeds == "2 / 2 / 2").all()
+
+
+def test_objax_symmetry_grid_reports_the_val_split_in_a_figure_of_its_own(tmp_path):
+    """symmetry_pendulum_objax_adam (the original runners' protocol) is scored on its val split, as the
+    original's plotter read it, and drawn in symmetry_objax_adam.png, not in symmetry.png's panels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from analysis.frames import spread
+    from analysis.synthetic import SYMMETRY_FIGURES, symmetry_figure, symmetry_table
+
+    rows = [{"job_id": i, "grid": "symmetry_pendulum_objax_adam", "status": "done", "group": g, "model": m, "seed": s,
+             "summary.val_mse": 1e-4 * (i + 1), "summary.test_mse": 1.0}
+            for i, (g, m, s) in enumerate((g, m, s) for g in ("O2eR3", "SO3") for m in ("mlp", "emlp", "rpp")
+                                          for s in (0, 1))]
+    jobs = pd.DataFrame(rows)
+    t = symmetry_table(jobs)
+    exact_mlp = jobs[(jobs.group == "O2eR3") & (jobs.model == "mlp")]["summary.val_mse"]
+    assert t["MLP"].iloc[0].strip("*") == spread(exact_mlp, 3)
+    assert t["task"].iloc[0] == "double spring pendulum, original protocol and objax's Adam"
+    assert [g for name, grids in SYMMETRY_FIGURES.items() for g in grids
+            if name == "symmetry"] == ["symmetry_inertia", "symmetry_pendulum"]
+    paths = symmetry_figure({"symmetry_pendulum_objax_adam": jobs}, tmp_path / "symmetry_objax_adam")
+    assert [p.suffix for p in paths] == [".png", ".pdf"] and all(p.stat().st_size > 5000 for p in paths)

@@ -178,3 +178,21 @@ def test_baseline_prior_var_decays_every_mlp_and_emlp_parameter(tmp_path):
     assert len(specs) == 20 and {s.config["model"] for s in specs} == {"mlp", "emlp"}
     assert {(s.config["protocol"], s.config["baseline_prior_var"], s.config["epochs"]) for s in specs} == {
         ("original", 10.0, 1000)}
+
+
+@pytest.mark.parametrize("twin, base, added", [
+    ("symmetry_pendulum_objax_adam", "symmetry_pendulum",
+     {"protocol": "original", "optimizer": "objax_adam", "baseline_prior_var": 10.0}),
+    ("inertia_objax_adam", "inertia", {"optimizer": "objax_adam"}),
+    ("windy_pendulum_objax_adam", "windy_pendulum_original", {"optimizer": "objax_adam"}),
+])
+def test_objax_adam_grids_are_their_base_grid_plus_only_the_named_settings(twin, base, added):
+    """A grid that replicates another under the original's optimiser differs from it in exactly the
+    settings its header names, job for job (same seeds, groups, models, overrides)."""
+    from jobs.grid import load_specs
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    twin_specs, base_specs = load_specs(root / f"grids/paper/{twin}.yaml"), load_specs(root / f"grids/paper/{base}.yaml")
+    assert len(twin_specs) == len(base_specs)
+    assert sorted(repr(sorted({**s.config, **added}.items())) for s in base_specs) == sorted(
+        repr(sorted(s.config.items())) for s in twin_specs)
