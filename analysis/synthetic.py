@@ -135,6 +135,56 @@ ABLATIONS = [("prior_var_windy_pendulum", "val_mse", "windy_pendulum_original", 
              ("prior_var_modified_inertia", "test_mse", "inertia", {"dataset": "modified_inertia"})]
 
 
+# the same protocol under the two optimisers: (grid, optimiser's label); the first is the reference
+OPTIMISER_GRIDS = (("windy_pendulum_original", "torch's Adam"), ("windy_pendulum_objax_adam", "objax's Adam"))
+CURVE_EPOCHS = (250, 500, 1000)
+
+
+def optimiser_curves_table(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """model x optimiser under the original protocol: the training MSE over seeds (geometric mean, at the
+    last logged step of epochs 250, 500, 1000), how much it fell over the second half, and the epoch at
+    which the first optimiser's curve reaches the other's final value (is a model's error set by a
+    descent the slower optimiser has not finished, or by a plateau both reach?). ``frames``: each grid's
+    jobs and its ``GRID.metrics`` (``train_mse``)."""
+    import numpy as np
+
+    curves, seeds = {}, {}
+    for grid, label in OPTIMISER_GRIDS:
+        done = _done(frames[grid])
+        m = frames[f"{grid}.metrics"]
+        m = m[(m.key == "train_mse") & m.job_id.isin(done.job_id)]
+        model = m.job_id.map(dict(zip(done.job_id, done.model)))
+        for name, d in m.groupby(model):
+            spe = _steps_per_epoch(done[done.model == name].iloc[0])
+            # thinned series keep the same steps in every job, so each step's mean is over all seeds
+            c = d.groupby("step").value.agg(geo_mean=lambda v: float(np.exp(np.log(v).mean())), n="count")
+            c = c[c.n == c.n.max()]
+            curves[(label, name)] = pd.Series(c.geo_mean.values, index=(c.index + 1) / spe)  # epochs done
+            seeds[(label, name)] = done.loc[done.model == name, "seed"].nunique()
+    ref = OPTIMISER_GRIDS[0][1]
+    rows = []
+    for model in MODELS:
+        for _, label in OPTIMISER_GRIDS:
+            c = curves.get((label, model))
+            if c is None:
+                continue
+            row = {"model": LABELS[model], "optimiser": label}
+            for e in CURVE_EPOCHS:
+                upto = c[c.index <= e]
+                row[f"train MSE, epoch {e}"] = f"{upto.iloc[-1]:.3g}" if not upto.empty else "-"
+            half = c[c.index <= CURVE_EPOCHS[-1] / 2]
+            row["fall, epochs 500-1000"] = f"{half.iloc[-1] / c.iloc[-1]:.2g}x" if not half.empty else "-"
+            r = curves.get((ref, model))
+            reach = ""
+            if label != ref and r is not None:
+                hit = r[r <= c.iloc[-1]]
+                reach = f"{hit.index[0]:.0f}" if not hit.empty else f"never (ends at {r.iloc[-1]:.3g})"
+            row[f"{ref} reaches this final at epoch"] = reach
+            row["seeds"] = str(seeds[(label, model)])
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def ablation_frame(jobs: pd.DataFrame, key: str) -> pd.DataFrame:
     """equiv_prior_var x basic_prior_var -> mean, std, n of summary ``key`` over seeds."""
     done = _done(jobs)
@@ -420,6 +470,9 @@ def _register() -> None:
         register(grid, (grid,), lambda j, grid=grid, key=key: ablation_table(j[grid], key=key),
                  f"Figure 2b, {grid.removeprefix('prior_var_').replace('_', ' ')}: RPP's "
                  f"{key.removesuffix('_mse')} MSE over the two prior variances")
+    register("windy_pendulum_optimisers", tuple(g for g, _ in OPTIMISER_GRIDS), optimiser_curves_table,
+             "windy pendulum, original protocol: each model's training curve under torch's and objax's Adam",
+             metric_keys=("train_mse",))
     register("equivariance_learned", ("equivariance_learned",), equivariance_table,
              "RPP's learned equivariance error on inertia vs modified inertia, beside the original's",
              metric_keys=tuple(EQUIV_KEYS))

@@ -214,3 +214,36 @@ def test_objax_symmetry_grid_reports_the_val_split_in_a_figure_of_its_own(tmp_pa
             if name == "symmetry"] == ["symmetry_inertia", "symmetry_pendulum"]
     paths = symmetry_figure({"symmetry_pendulum_objax_adam": jobs}, tmp_path / "symmetry_objax_adam")
     assert [p.suffix for p in paths] == [".png", ".pdf"] and all(p.stat().st_size > 5000 for p in paths)
+
+
+def test_optimiser_curves_table_finds_where_the_reference_curve_reaches_the_other_final():
+    """Two seeds per model; torch's MLP curve falls as 1/epoch, objax's MLP ends at torch's epoch-400
+    value: the table reads the curves at epochs 250/500/1000 (geometric means over seeds), the fall over
+    the second half, and epoch 400 for objax's final; a model whose reference never gets as low says so."""
+    import numpy as np
+
+    from analysis.synthetic import optimiser_curves_table
+
+    frames, jid = {}, 0
+    epochs = np.arange(0, 1000, 10)  # logged after epochs 1, 11, ..., 991 and at the last step
+    epochs = np.append(epochs, 999)
+    shapes = {"windy_pendulum_original": {"mlp": lambda e: 1.0 / (e + 1), "rpp": lambda e: 0.01 + 0 * e},
+              "windy_pendulum_objax_adam": {"mlp": lambda e: 1.0 / (0.4 * e + 1), "rpp": lambda e: 0.005 + 0 * e}}
+    for grid, models in shapes.items():
+        jobs, rows = [], []
+        for model, f in models.items():
+            for seed, scale in ((0, 0.5), (1, 2.0)):  # geometric mean of the two seeds: f itself
+                jobs.append({"job_id": jid, "grid": grid, "status": "done", "model": model, "seed": seed,
+                             "n_train": 500, "batch_size": 500})
+                rows += [{"job_id": jid, "key": "train_mse", "step": int(s), "value": scale * f(s + 1)} for s in epochs]
+                jid += 1
+        frames[grid], frames[f"{grid}.metrics"] = pd.DataFrame(jobs), pd.DataFrame(rows)
+    t = optimiser_curves_table(frames).set_index(["model", "optimiser"])
+    torch_mlp, objax_mlp = t.loc[("MLP", "torch's Adam")], t.loc[("MLP", "objax's Adam")]
+    assert torch_mlp["train MSE, epoch 250"] == f"{1 / 242:.3g}"  # the last logged step at or before epoch 250
+    assert torch_mlp["train MSE, epoch 1000"] == f"{1 / 1001:.3g}"
+    assert torch_mlp["fall, epochs 500-1000"] == f"{1001 / 492:.2g}x"
+    assert objax_mlp["torch's Adam reaches this final at epoch"] == "401"  # 1/(e+1) <= 1/(0.4*1000+1)
+    assert torch_mlp["torch's Adam reaches this final at epoch"] == ""
+    assert t.loc[("RPP-EMLP", "objax's Adam"), "torch's Adam reaches this final at epoch"] == "never (ends at 0.01)"
+    assert (t.seeds == "2").all() and "EMLP" not in t.index.get_level_values(0)
