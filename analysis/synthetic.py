@@ -12,6 +12,8 @@ has finished jobs. Writes:
                                    and seeds; CSV: numeric mean, std, n), beside the original's numbers
   windy_pendulum.png / .pdf        every seed's MSE per model and protocol (log scale), the original's
                                    means as marks
+  windy_pendulum_optimisers.md / .csv   each model's training MSE over epochs under torch's and objax's
+                                   Adam (the original protocol), and where the first reaches the other's end
   prior_var_*.png / .pdf / .csv    heat map of the error over (equivariant x free) prior variance, and
                                    the error against the free path's prior with MLP / EMLP as lines
   equivariance_learned.png / .pdf  RPP's equivariance error and each layer's free fraction over epochs
@@ -400,6 +402,12 @@ def regenerate(out: Path, db: str | None = None) -> list[Path]:
         written[0].write_text(markdown(windy_table(jobs)))
         windy_numbers(jobs).to_csv(written[1], index=False)
         written += windy_figure(jobs, out / "windy_pendulum")
+    if all(not _done(jobs.get(g, pd.DataFrame())).empty for g, _ in OPTIMISER_GRIDS):
+        frames = {**jobs, **{f"{g}.metrics": results.metrics(db, g, keys=["train_mse"]) for g, _ in OPTIMISER_GRIDS}}
+        t = optimiser_curves_table(frames)
+        (out / "windy_pendulum_optimisers.md").write_text(markdown(t))
+        t.to_csv(out / "windy_pendulum_optimisers.csv", index=False)
+        written += [out / "windy_pendulum_optimisers.md", out / "windy_pendulum_optimisers.csv"]
     for grid, key, ref_grid, match in ABLATIONS:
         abl = results.jobs(db, grid)
         if _done(abl).empty:

@@ -78,6 +78,11 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
     sym = pd.read_csv(tmp / "figs" / "symmetry_inertia.csv")
     assert list(sym["model group"]) == ["exact: O(3)", "misspecified: SL(3)"] and (sym.seeds == "2 / 2 / 2").all()
     assert not (tmp / "figs" / "symmetry_pendulum.csv").exists()
+    assert not (tmp / "figs" / "symmetry_objax_adam.png").exists()  # no runs of symmetry_pendulum_objax_adam
+    curves = pd.read_csv(tmp / "figs" / "windy_pendulum_optimisers.csv")  # MLP under both optimisers, RPP torch's
+    assert list(zip(curves.model, curves.optimiser)) == [("MLP", "torch's Adam"), ("MLP", "objax's Adam"),
+                                                         ("RPP-EMLP", "torch's Adam")]
+    assert curves["train MSE, epoch 1000"].notna().all() and (curves.seeds == 1).all()
     learned = (tmp / "figs" / "equivariance_learned.md").read_text().splitlines()
     assert learned[0] == ("| task | after 6 epochs | after 16 epochs | after 31 epochs | original (after 31) "
                           "| rpp.nn measure (after 31) | test MSE (end) | seeds |")
