@@ -55,6 +55,8 @@ ROWS = [("windy_pendulum", "test_mse", "ours: exact data, test split"),
         ("windy_pendulum_original", "test_mse", "original protocol: held-out test split"),
         ("windy_pendulum_objax_adam", "val_mse", "original protocol and optimiser (objax's Adam): val split"),
         ("windy_pendulum_objax_adam", "test_mse", "original protocol and optimiser (objax's Adam): held-out test split"),
+        ("windy_pendulum_objax_adam_early_rpp", "val_mse",
+         "original protocol and optimiser, RPP initialised as before 24f7264: val split"),
         ("windy_pendulum_decayed_baselines", "val_mse",
          "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split")]
 WINDY_GRIDS = tuple(dict.fromkeys(g for g, _, _ in ROWS))

@@ -196,3 +196,44 @@ def test_objax_adam_grids_are_their_base_grid_plus_only_the_named_settings(twin,
     assert len(twin_specs) == len(base_specs)
     assert sorted(repr(sorted({**s.config, **added}.items())) for s in base_specs) == sorted(
         repr(sorted(s.config.items())) for s in twin_specs)
+
+
+def test_early_rpp_init_is_the_original_mixed_linear_before_24f7264(tmp_path):
+    """``rpp_init: early`` (445eba9:rpp/objax.py): every RPP linear layer's free weight is a tenth of a
+    0.9-scaled orthogonal matrix whose projection is its equivariant weight (its free bias likewise, from
+    0.9 U(0,1)/sqrt(out)); the gated nonlinearities lose their free path; the default keeps the released
+    init and the old job identities; a model with it trains."""
+    from rpp import nn as rnn
+    from rpp.experiments.models import build_model
+    from rpp.reps import Scalar
+
+    exp = get("windy_pendulum")
+    G = O2eR3()
+    cfg = exp.validate({**TINY, "model": "rpp", "rpp_init": "early"})
+    torch.manual_seed(0)
+    m = build_model("rpp", (4 * V)(G), Scalar(G), G, cfg, hamiltonian=True)
+    linears = [x for x in m.modules() if isinstance(x, rnn.RPPLinear)]
+    assert linears
+    for lin in linears:
+        raw = 10.0 * lin.weight_basic.detach()
+        assert torch.allclose(lin.equivariant_weight(), lin.weight_basis.assemble(
+            torch.cat([c.reshape(-1) for c in lin.weight_basis.project(raw)])), atol=1e-6)
+        sv = torch.linalg.svdvals(raw)
+        assert torch.allclose(sv, torch.full_like(sv, 0.9), atol=1e-5)  # 0.9 x an orthogonal matrix
+        b0 = 10.0 * lin.bias_basic.detach()
+        assert (b0 >= 0).all() and (b0 <= 0.9 / lin.out_features ** 0.5 + 1e-7).all() and b0.max() > 0
+        assert torch.allclose(lin.equivariant_bias(), lin.bias_basis.assemble(
+            torch.cat([c.reshape(-1) for c in lin.bias_basis.project(b0)])), atol=1e-6)
+    assert not any(isinstance(x, rnn.RPPGatedNonlinearity) for x in m.modules())
+    assert sum(isinstance(x, rnn.GatedNonlinearity) for x in m.modules()) == TINY["num_layers"]
+    head = build_model("rpp", (4 * V)(G), Scalar(G), G, exp.validate({**TINY, "model": "rpp"}), hamiltonian=True)
+    assert any(isinstance(x, rnn.RPPGatedNonlinearity) for x in head.modules())
+    assert all(float(x.weight_basic.detach().norm()) < 0.01 * float(x.equivariant_weight().detach().norm())
+               for x in head.modules() if isinstance(x, rnn.RPPLinear))  # the released init: 1e-3
+    assert "rpp_init" not in exp.identity(exp.validate({**TINY, "model": "rpp"}))
+    assert exp.identity(cfg)["rpp_init"] == "early"
+    z = torch.randn(4, 12)
+    assert torch.isfinite(m.dynamics(z)).all()
+    out = exp.run(exp.validate({**TINY, "model": "rpp", "rpp_init": "early", "protocol": "original",
+                                "epochs": 2, "checkpoint_every": 0}), PrintLogger(tmp_path / "early", every=10**9))
+    assert np.isfinite(out["val_mse"])

@@ -32,9 +32,12 @@ def build_model(name: str, rep_in: Any, rep_out: Any, group: Any, cfg: dict, ham
                    bilinear_prior_var=baseline_var)
     if name == "rpp":
         cls = rnn.RPPEMLPH if hamiltonian else rnn.RPPEMLP
-        return cls(rep_in, rep_out, group, equiv_prior_var=cfg["equiv_prior_var"],
-                   basic_prior_var=cfg["basic_prior_var"], bilinear_prior_var=cfg.get("bilinear_prior_var"),
-                   **common, **bilinear)
+        model = cls(rep_in, rep_out, group, equiv_prior_var=cfg["equiv_prior_var"],
+                    basic_prior_var=cfg["basic_prior_var"], bilinear_prior_var=cfg.get("bilinear_prior_var"),
+                    **common, **bilinear)
+        if cfg.get("rpp_init", "head") == "early":
+            _early_mixed_init_(model)
+        return model
     raise ValueError(f"unknown model {name!r}; choose one of {MODELS}")
 
 
@@ -47,3 +50,34 @@ def _xavier_(model) -> None:
             if isinstance(m, torch.nn.Linear):
                 torch.nn.init.xavier_normal_(m.weight)
                 torch.nn.init.zeros_(m.bias)
+
+
+def _early_mixed_init_(model) -> None:
+    """The original's ``MixedEMLP`` before 24f7264 (``445eba9:rpp/objax.py`` l.12-41, = ``6279d5f:soft_emlp.py``),
+    in place: each mixed linear layer draws a raw weight ``W0 = 0.9 * orthogonal`` and bias
+    ``b0 = 0.9 * U(0, 1) / sqrt(out)``; its equivariant part is their projection, its free part ``0.1 W0``,
+    ``0.1 b0`` (unprojected, so not equivariant: the free path starts at a tenth of the layer, not at
+    1e-3 of an independent matrix); the nonlinearities are emlp's plain gated ones, without RPP's free
+    swish path (which HEAD's ``RPPGatedNonlinearity`` added)."""
+    import math
+
+    import torch
+
+    from rpp import nn as rnn
+
+    with torch.no_grad():
+        for m in model.modules():
+            if isinstance(m, rnn.RPPLinear):
+                raw = torch.empty_like(m.weight_basic)
+                torch.nn.init.orthogonal_(raw)
+                raw.mul_(0.9)
+                m.weight_coeff.copy_(torch.cat([c.reshape(-1) for c in m.weight_basis.project(raw)]))
+                m.weight_basic.copy_(0.1 * raw)
+                if m.bias_coeff is not None:
+                    b = torch.rand_like(m.bias_basic) * 0.9 / math.sqrt(m.out_features)
+                    m.bias_coeff.copy_(torch.cat([c.reshape(-1) for c in m.bias_basis.project(b)]))
+                    m.bias_basic.copy_(0.1 * b)
+    for block in model.modules():
+        if isinstance(block, rnn.EMLPBlock) and isinstance(block.nonlinearity, rnn.RPPGatedNonlinearity):
+            block.nonlinearity = rnn.GatedNonlinearity(block.nonlinearity.rep)
+

@@ -238,5 +238,10 @@ EXPERIMENT = Experiment(
                                     "earlier runner's decay 1e-4 on all but *_basic at 500 examples)",
                                     min=0, since="0.4"),
         **optimizer_param(),
+        "rpp_init": Param("str", "head", "RPP's initialisation: head: the released MixedEMLP (free path 1e-3 "
+                          "times its own orthogonal matrix, RPP gated nonlinearities); early: the version before "
+                          "24f7264, most likely the one behind the paper's windy-pendulum number (free path 0.1 "
+                          "times the layer's unprojected 0.9-scaled init, emlp's plain gated nonlinearities)",
+                          choices=("head", "early"), since="0.5"),
     },
 )
