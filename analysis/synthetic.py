@@ -115,6 +115,7 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
     labels = list(dict.fromkeys(r["protocol"] for r in recs))
     fig, ax = plt.subplots(figsize=(7.5, 4.8), constrained_layout=True)
     width = 0.8 / max(1, len(labels) + 1)
+    labelled = set()  # each protocol named once, at its first box (a row may lack the MLP)
     for i, model in enumerate(MODELS):
         for k, label in enumerate(labels):
             (r,) = [r for r in recs if r["model"] == model and r["protocol"] == label] or [None]
@@ -123,8 +124,9 @@ def windy_figure(jobs: dict[str, pd.DataFrame], path: Path) -> list[Path]:
             x = i + (k - len(labels) / 2) * width
             ax.boxplot([r["values"]], positions=[x], widths=width * 0.8, showfliers=False,
                        medianprops={"color": f"C{k}"}, boxprops={"color": f"C{k}"})
-            ax.scatter([x] * len(r["values"]), r["values"], s=12, color=f"C{k}", zorder=3,
-                       label=textwrap.fill(label, 46) if i == 0 else None)  # two legend columns fit the width
+            ax.scatter([x] * len(r["values"]), r["values"], s=12, color=f"C{k}", zorder=3,  # two legend columns fit
+                       label=textwrap.fill(label, 46) if label not in labelled else None)
+            labelled.add(label)
         ax.scatter([i + (len(labels) / 2) * width], [PAPER[model]], marker="*", s=90, color="k", zorder=3,
                    label="original code's table (mean of 10)" if i == 0 else None)
     ax.set(xticks=range(len(MODELS)), xticklabels=[LABELS[m] for m in MODELS], yscale="log",
