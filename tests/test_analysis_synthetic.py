@@ -219,8 +219,7 @@ def test_objax_symmetry_grid_reports_the_val_split_in_a_figure_of_its_own(tmp_pa
     exact_mlp = jobs[(jobs.group == "O2eR3") & (jobs.model == "mlp")]["summary.val_mse"]
     assert t["MLP"].iloc[0].strip("*") == spread(exact_mlp, 3)
     assert t["task"].iloc[0] == "double spring pendulum, original protocol and objax's Adam"
-    assert [g for name, grids in SYMMETRY_FIGURES.items() for g in grids
-            if name == "symmetry"] == ["symmetry_inertia", "symmetry_pendulum"]
+    assert SYMMETRY_FIGURES["symmetry"] == ("symmetry_inertia", "symmetry_pendulum")
     paths = symmetry_figure({"symmetry_pendulum_objax_adam": jobs}, tmp_path / "symmetry_objax_adam")
     assert [p.suffix for p in paths] == [".png", ".pdf"] and all(p.stat().st_size > 5000 for p in paths)
 
@@ -234,8 +233,7 @@ def test_optimiser_curves_table_finds_where_the_reference_curve_reaches_the_othe
     from analysis.synthetic import optimiser_curves_table
 
     frames, jid = {}, 0
-    epochs = np.arange(0, 1000, 10)  # logged after epochs 1, 11, ..., 991 and at the last step
-    epochs = np.append(epochs, 999)
+    steps = np.append(np.arange(0, 1000, 10), 999)  # logged after epochs 1, 11, ..., 991 and at the last step
     shapes = {"windy_pendulum_original": {"mlp": lambda e: 1.0 / (e + 1), "rpp": lambda e: 0.01 + 0 * e},
               "windy_pendulum_objax_adam": {"mlp": lambda e: 1.0 / (0.4 * e + 1), "rpp": lambda e: 0.005 + 0 * e}}
     for grid, models in shapes.items():
@@ -244,7 +242,7 @@ def test_optimiser_curves_table_finds_where_the_reference_curve_reaches_the_othe
             for seed, scale in ((0, 0.5), (1, 2.0)):  # geometric mean of the two seeds: f itself
                 jobs.append({"job_id": jid, "grid": grid, "status": "done", "model": model, "seed": seed,
                              "n_train": 500, "batch_size": 500})
-                rows += [{"job_id": jid, "key": "train_mse", "step": int(s), "value": scale * f(s + 1)} for s in epochs]
+                rows += [{"job_id": jid, "key": "train_mse", "step": int(s), "value": scale * f(s + 1)} for s in steps]
                 jid += 1
         frames[grid], frames[f"{grid}.metrics"] = pd.DataFrame(jobs), pd.DataFrame(rows)
     t = optimiser_curves_table(frames).set_index(["model", "optimiser"])

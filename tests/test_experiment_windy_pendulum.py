@@ -216,14 +216,12 @@ def test_early_rpp_init_is_the_original_mixed_linear_before_24f7264(tmp_path):
     assert linears
     for lin in linears:
         raw = 10.0 * lin.weight_basic.detach()
-        assert torch.allclose(lin.equivariant_weight(), lin.weight_basis.assemble(
-            torch.cat([c.reshape(-1) for c in lin.weight_basis.project(raw)])), atol=1e-6)
+        assert torch.allclose(lin.equivariant_weight(), lin.weight_basis.projector(raw), atol=1e-6)
         sv = torch.linalg.svdvals(raw)
         assert torch.allclose(sv, torch.full_like(sv, 0.9), atol=1e-5)  # 0.9 x an orthogonal matrix
         b0 = 10.0 * lin.bias_basic.detach()
         assert (b0 >= 0).all() and (b0 <= 0.9 / lin.out_features ** 0.5 + 1e-7).all() and b0.max() > 0
-        assert torch.allclose(lin.equivariant_bias(), lin.bias_basis.assemble(
-            torch.cat([c.reshape(-1) for c in lin.bias_basis.project(b0)])), atol=1e-6)
+        assert torch.allclose(lin.equivariant_bias(), lin.bias_basis.projector(b0), atol=1e-6)
     assert not any(isinstance(x, rnn.RPPGatedNonlinearity) for x in m.modules())
     assert sum(isinstance(x, rnn.GatedNonlinearity) for x in m.modules()) == TINY["num_layers"]
     head = build_model("rpp", (4 * V)(G), Scalar(G), G, exp.validate({**TINY, "model": "rpp"}), hamiltonian=True)

@@ -71,13 +71,12 @@ def _early_mixed_init_(model) -> None:
                 raw = torch.empty_like(m.weight_basic)
                 torch.nn.init.orthogonal_(raw)
                 raw.mul_(0.9)
-                m.weight_coeff.copy_(torch.cat([c.reshape(-1) for c in m.weight_basis.project(raw)]))
+                m.weight_coeff.copy_(m.weight_basis.project_flat(raw))
                 m.weight_basic.copy_(0.1 * raw)
                 if m.bias_coeff is not None:
                     b = torch.rand_like(m.bias_basic) * 0.9 / math.sqrt(m.out_features)
-                    m.bias_coeff.copy_(torch.cat([c.reshape(-1) for c in m.bias_basis.project(b)]))
+                    m.bias_coeff.copy_(m.bias_basis.project_flat(b))
                     m.bias_basic.copy_(0.1 * b)
     for block in model.modules():
         if isinstance(block, rnn.EMLPBlock) and isinstance(block.nonlinearity, rnn.RPPGatedNonlinearity):
             block.nonlinearity = rnn.GatedNonlinearity(block.nonlinearity.rep)
-

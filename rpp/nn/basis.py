@@ -360,6 +360,10 @@ class HomBasis(nn.Module):
             coeffs.append(torch.einsum("adbe,dek->abk", sub, b.to(w.dtype)))
         return coeffs
 
+    def project_flat(self, w: torch.Tensor) -> torch.Tensor:
+        """:meth:`project` as one flat ``(dim,)`` vector, the layout :meth:`assemble` reads."""
+        return torch.cat([c.reshape(-1) for c in self.project(w)])
+
     def projector(self, w: torch.Tensor) -> torch.Tensor:
         """Orthogonal projection of ``w`` onto the equivariant subspace, same shape as ``w``."""
         p = self.assemble([c.to(self.basis_dtype_device()[0]) for c in self.project(w)])

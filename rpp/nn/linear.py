@@ -141,10 +141,10 @@ class EquivariantLinear(PriorLayer, nn.Module):
             if ref.numel():
                 raw = torch.empty(self.out_features, self.in_features, dtype=ref.dtype, device=ref.device)
                 nn.init.orthogonal_(raw)
-                ref.copy_(torch.cat([c.reshape(-1) for c in self.weight_basis.project(raw)]))
+                ref.copy_(self.weight_basis.project_flat(raw))
             if self.bias_coeff is not None and self.bias_coeff.numel():
                 raw = torch.rand(self.out_features, dtype=ref.dtype, device=ref.device) / math.sqrt(self.out_features)
-                self.bias_coeff.copy_(torch.cat([c.reshape(-1) for c in self.bias_basis.project(raw)]))
+                self.bias_coeff.copy_(self.bias_basis.project_flat(raw))
 
     def equivariant_weight(self) -> torch.Tensor:
         """The equivariant weight ``A`` as a dense ``(out, in)`` matrix."""
