@@ -6,6 +6,8 @@ Reads every job of the ``mujoco_sac`` experiment in the given grids and writes:
   rl_figure6.png/.pdf     per env: best evaluation return so far vs env steps, mean ± std over seeds,
                           MLP vs RPP policy vs RPP policy + critic (the paper's Figure 6)
   rl_figure5.png/.pdf     per env: evaluation return vs env steps, MLP vs RPP policy (Figure 5)
+  rl_compute.md           per env and model: the CPU, env steps/s while learning, training hours per run
+                          and per 1M steps (to size a grid)
 
 Examples:
   python -m analysis.rl --out figures/rl
@@ -61,6 +63,29 @@ def final_returns(jobs: pd.DataFrame) -> pd.DataFrame:
                      "final return": spread(d["summary.final_return"], 4),
                      "best return": spread(d["summary.best_return"], 4),
                      "seeds": int(d.seed.nunique()), "steps": int(d["summary.steps"].max())})
+    return _order(pd.DataFrame(rows), "model", by_label=True)
+
+
+def compute_cost(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
+    """env x model over finished jobs: the CPUs and threads they ran on, env steps/s while learning (each
+    job's median logged rate after the random phase), training hours per run (evaluation excluded) and
+    hours per 1M steps at that rate, each as mean ± std over the seeds. ``metrics``: their ``steps_per_s``."""
+    done = jobs[jobs.status == "done"]
+    m = metrics[(metrics.key == "steps_per_s") & metrics.job_id.isin(done.job_id)]
+    start = done.set_index("job_id").start_steps
+    m = m[m.step >= 2 * m.job_id.map(start)]  # rates of whole logging intervals with updates in every step
+    rate = m.groupby("job_id").value.median()
+    rows = []
+    for (env, model), d in done.groupby(["env", "model"], sort=False):
+        r = d.job_id.map(rate)
+        prov = d.provenance.map(lambda p: p or {})
+        cpus = sorted({f"{str(p.get('cpu', '?')).replace('(R)', '')}, {p.get('threads', '?')} "
+                       f"thread{'s' if p.get('threads') != 1 else ''}" for p in prov})
+        rows.append({"env": env, "model": LABELS.get(model, model), "CPU": " / ".join(cpus),
+                     "env steps/s learning": spread(r, 3),
+                     "training h per run": spread(d["summary.train_wall_s"] / 3600, 2),
+                     "steps per run": int(d["summary.steps"].max()),
+                     "h per 1M steps": spread(1e6 / r / 3600, 2), "seeds": int(d.seed.nunique())})
     return _order(pd.DataFrame(rows), "model", by_label=True)
 
 
@@ -130,8 +155,10 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
         written.append(out / f"{name}.md")
     (out / "rl_final_returns.csv").write_text(final_returns_numeric(jobs).to_csv(index=False))
     written.append(out / "rl_final_returns.csv")
-    metrics = results.metrics(db, list(jobs.grid.unique()), keys=["eval_return"])
+    metrics = results.metrics(db, list(jobs.grid.unique()), keys=["eval_return", "steps_per_s"])
     metrics = metrics[metrics.job_id.isin(done.job_id)]  # curves of finished runs only: no partial seeds
+    (out / "rl_compute.md").write_text(markdown(compute_cost(done, metrics)))
+    written.append(out / "rl_compute.md")
     figures = {
         "rl_figure6": (eval_curves(metrics, True), MODELS, "SAC on MuJoCo: RPP policy and critic (Figure 6)",
                        "best average return so far"),
@@ -165,6 +192,12 @@ def readme_table4(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return table4(jobs[(jobs.experiment == "mujoco_sac") & (jobs.status == "done")])
 
 
+def readme_compute(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    jobs = pd.concat(v for k, v in frames.items() if not k.endswith(".metrics"))
+    metrics = pd.concat(v for k, v in frames.items() if k.endswith(".metrics"))
+    return compute_cost(jobs[jobs.experiment == "mujoco_sac"], metrics)
+
+
 def _register() -> None:
     from .report import register
 
@@ -172,6 +205,8 @@ def _register() -> None:
              "SAC on Hopper-v5 at CPU scale: final and best evaluation return")
     register("mujoco_sac_cpu_table4", ("mujoco_sac_cpu",), readme_table4,
              "SAC on Hopper-v5 at CPU scale: the settings the runs used (Table 4)")
+    register("mujoco_sac_cpu_compute", ("mujoco_sac_cpu",), readme_compute,
+             "SAC at CPU scale: what each run cost, and a 1M-step run at that rate", metric_keys=("steps_per_s",))
 
 
 _register()

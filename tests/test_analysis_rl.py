@@ -55,6 +55,15 @@ def test_rl_cli_writes_tables_and_figures(sac_db):
     assert "±" in table[2] and table[2].endswith("| 2 | 1500 |")  # two MLP seeds: a spread
     t4 = (tmp / "figs" / "rl_table4.md").read_text()
     assert "(0.5, 0.999)" in t4 and "(0.9, 0.999)" in t4 and "0.005" in t4
+    cost = (tmp / "figs" / "rl_compute.md").read_text().splitlines()
+    assert cost[0] == ("| env | model | CPU | env steps/s learning | training h per run | steps per run | h per 1M steps "
+                       "| seeds |")
+    cells = [r.split(" | ") for r in cost[2:]]
+    assert [c[1] for c in cells] == ["MLP", "RPP policy", "RPP policy + critic"]
+    assert all("1 thread" in c[2] and c[5] == "1500" for c in cells)
+    rates = [float(c[3].split()[0]) for c in cells]  # each job's rate while learning: measured, positive
+    hours = [float(c[6].split()[0]) for c in cells]
+    assert all(r > 0 for r in rates) and all(abs(h - 1e6 / r / 3600) / h < 0.05 for r, h in zip(rates[1:], hours[1:]))
     for name in ("rl_figure6.png", "rl_figure5.png"):
         assert (tmp / "figs" / name).read_bytes()[:4] == b"\x89PNG"
     assert (tmp / "figs" / "rl_figure6.pdf").read_bytes()[:4] == b"%PDF"
