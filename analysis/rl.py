@@ -202,9 +202,9 @@ def _register() -> None:
     from .report import register
 
     register("mujoco_sac_cpu", ("mujoco_sac_cpu",), readme_final_returns,
-             "SAC on Hopper-v5 at CPU scale: final and best evaluation return")
+             "SAC at CPU scale (Hopper-v5 first, then more envs): final and best evaluation return")
     register("mujoco_sac_cpu_table4", ("mujoco_sac_cpu",), readme_table4,
-             "SAC on Hopper-v5 at CPU scale: the settings the runs used (Table 4)")
+             "SAC at CPU scale: the settings the runs used (Table 4)")
     register("mujoco_sac_cpu_compute", ("mujoco_sac_cpu",), readme_compute,
              "SAC at CPU scale: what each run cost, and a 1M-step run at that rate", metric_keys=("steps_per_s",))
 

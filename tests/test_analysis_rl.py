@@ -82,7 +82,9 @@ def test_rl_notebook_executes(sac_db, monkeypatch):
 
     url, _ = sac_db
     outputs = _execute(NOTEBOOKS / "rl.ipynb", monkeypatch, JOBS_DB=url, RPP_RL_GRID="mujoco_sac_smoke")
-    assert any("RPP policy + critic" in o.get("data", {}).get("text/markdown", "") for o in outputs)
+    tables = [o.get("data", {}).get("text/markdown", "") for o in outputs]
+    assert any("RPP policy + critic" in t for t in tables)
+    assert any("| h per 1M steps |" in t and "RPP policy + critic" in t for t in tables)  # the cost table
 
 
 @pytest.fixture(scope="module")
