@@ -128,6 +128,8 @@ def plot_returns(curves: pd.DataFrame, models: list[str], title: str, ylabel: st
             if n > 1:
                 ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
                                 color=COLORS[model], alpha=0.2, lw=0)
+        lo, hi = ax.get_ylim()  # returns from 0: a flat curve (Ant standing still) must not look like a gap
+        ax.set_ylim(min(lo, 0.0), max(hi, 0.0))
         ax.set_title(env)
         ax.set_xlabel("environment steps")
         ax.set_ylabel(ylabel)

@@ -7,6 +7,10 @@
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=HalfCheetah-v5 'seeds=[0,1,2]'
 # The baseline on another env, for its replay buffer (mujoco_transition_cpu.yaml needs it), as run here:
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[mlp]' 'seeds=[0]' config.env=Swimmer-v5
+# Swimmer-v5 and Ant-v5, every model at seed 0, as run here (Ant's untrained policy stands still for the whole
+# episode, so 100k steps are too few for it: see the README):
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[0]'
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Ant-v5 'seeds=[0]'
 name: mujoco_sac_cpu
 experiment: mujoco_sac
 seeds: 4
