@@ -11,7 +11,7 @@
 # episode, so 100k steps are too few for it: see the README):
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[0]'
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Ant-v5 'seeds=[0]'
-# then Swimmer's seed 1 and Humanoid-v5 (no RPP critic, as in the paper), ~25 and ~45 minutes a job here:
+# then Swimmer's seed 1 and Humanoid-v5 (no RPP critic, as in the paper), 18-37 and 24-35 minutes a job here:
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[1]'
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Humanoid-v5 'grid.model=[mlp,rpp_policy]' 'seeds=[0]'
 name: mujoco_sac_cpu
