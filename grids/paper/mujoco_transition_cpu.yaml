@@ -4,6 +4,8 @@
 # The paper variant only where its reps differ from the verified ones (Swimmer's; Hopper's,
 # HalfCheetah's and Walker2d's are the same). Submit each env with the seeds whose SAC job exists, e.g.
 #   python -m jobs.submit grids/paper/mujoco_transition_cpu.yaml 'grid.env=[Hopper-v5]' 'seeds=[0,1]'
+# Humanoid-v5 (not in the list below; its paper reps differ from the verified ones, so all three models run):
+#   python -m jobs.submit grids/paper/mujoco_transition_cpu.yaml 'grid.env=[Humanoid-v5]' 'seeds=[0]'
 name: mujoco_transition_cpu
 experiment: mujoco_transition
 seeds: 2
