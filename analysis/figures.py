@@ -77,7 +77,8 @@ def prior_sweep_figure(frame, refs: dict[str, float], title: str, ylabel: str, p
                    label=f"{line_label} {rv:g}")
     for k, (name, v) in enumerate(refs.items()):
         b.axhline(v, color="k", ls=["--", ":"][k % 2], label=name)
-    b.set(xscale="log", yscale="log", xlabel=clabel, ylabel=ylabel, title=f"{title}:\nagainst {ck}")  # two lines: one overflows the panel
+    # two lines: on one, the title overflows the panel
+    b.set(xscale="log", yscale="log", xlabel=clabel, ylabel=ylabel, title=f"{title}:\nagainst {ck}")
     b.legend(fontsize="x-small")
     b.grid(alpha=0.3)
     return save_figure(fig, path)
