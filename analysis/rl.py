@@ -37,7 +37,24 @@ COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab
 def sac_jobs(db: str | None, grids: list[str] | None = None) -> pd.DataFrame:
     """The mujoco_sac jobs of ``grids`` (default: every grid that has some)."""
     jobs = results.jobs(db, grids)
-    return jobs[jobs.experiment == "mujoco_sac"].reset_index(drop=True)
+    return label_inputs(jobs[jobs.experiment == "mujoco_sac"].reset_index(drop=True))
+
+
+def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with its own ``env`` label for the jobs whose MLPs saw less than the original's did
+    (``mlp_inputs: state`` on Humanoid), so that tables and figures never pool them with the others."""
+    if df.empty or "env" not in df:
+        return df
+    from rpp.rl import symmetries
+
+    inputs = (df["mlp_inputs"] if "mlp_inputs" in df else pd.Series(np.nan, index=df.index)).fillna("state")
+    sizes = {e: s.obs_dim for e in symmetries.ENVS if (s := symmetries.get(e)).original_obs_dim != s.obs_dim}
+    mask = df.env.isin(list(sizes)) & (inputs != "original")
+    if not mask.any():
+        return df
+    df = df.copy()
+    df.loc[mask, "env"] = df.loc[mask, "env"].map(lambda e: f"{e} (MLPs on the {sizes[e]}-entry state)")
+    return df
 
 
 def table4(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -157,7 +174,7 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
         written.append(out / f"{name}.md")
     (out / "rl_final_returns.csv").write_text(final_returns_numeric(jobs).to_csv(index=False))
     written.append(out / "rl_final_returns.csv")
-    metrics = results.metrics(db, list(jobs.grid.unique()), keys=["eval_return", "steps_per_s"])
+    metrics = label_inputs(results.metrics(db, list(jobs.grid.unique()), keys=["eval_return", "steps_per_s"]))
     metrics = metrics[metrics.job_id.isin(done.job_id)]  # curves of finished runs only: no partial seeds
     (out / "rl_compute.md").write_text(markdown(compute_cost(done, metrics)))
     written.append(out / "rl_compute.md")
@@ -185,17 +202,17 @@ def final_returns_numeric(jobs: pd.DataFrame) -> pd.DataFrame:
 
 # README tables (analysis.report)
 def readme_final_returns(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    jobs = pd.concat(frames.values())
+    jobs = label_inputs(pd.concat(frames.values()))
     return final_returns(jobs[jobs.experiment == "mujoco_sac"])
 
 
 def readme_table4(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    jobs = pd.concat(frames.values())
+    jobs = label_inputs(pd.concat(frames.values()))
     return table4(jobs[(jobs.experiment == "mujoco_sac") & (jobs.status == "done")])
 
 
 def readme_compute(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    jobs = pd.concat(v for k, v in frames.items() if not k.endswith(".metrics"))
+    jobs = label_inputs(pd.concat(v for k, v in frames.items() if not k.endswith(".metrics")))
     metrics = pd.concat(v for k, v in frames.items() if k.endswith(".metrics"))
     return compute_cost(jobs[jobs.experiment == "mujoco_sac"], metrics)
 

@@ -198,6 +198,34 @@ def test_env_state_restore_is_exact(env_id):
             break
 
 
+@pytest.mark.parametrize("model", ["mlp", "rpp_policy"])
+def test_humanoid_mlps_see_what_the_original_s_saw(tmp_path, model):
+    """``mlp_inputs: original``: on Humanoid the MLP networks get the 270-entry observation (cinert, cvel and
+    qfrc_actuator too, as the original's raw v2 one); ``state`` (the default) the RPP networks' 45 entries;
+    the RPP actor takes the same features from either. The replay buffer holds what the networks saw."""
+    from rpp.experiments import PrintLogger
+
+    exp = get("mujoco_sac")
+    small = {"env": "Humanoid-v5", "model": model, "hidden": [16, 16], "batch_size": 8, "total_steps": 40,
+             "start_steps": 20, "eval_every": 40, "eval_episodes": 1, "log_every": 20, "checkpoint_every": 0,
+             "publish_buffer": True}
+    out = {}
+    for inputs in ("state", "original"):
+        log = PrintLogger(tmp_path / inputs / "checkpoint", every=10**9)
+        out[inputs] = exp.run(exp.validate({**small, "mlp_inputs": inputs}), log)
+        with np.load(tmp_path / inputs / "replay_buffer.npz") as f:
+            assert f["obs"].shape[1] == {"state": 45, "original": 270}[inputs]
+            assert f["next_obs"].shape[1] == f["obs"].shape[1]
+    # the twin MLP critics' first layers: 2 x 16 x (obs + 17 actions) weights
+    assert out["original"]["critic_params"] - out["state"]["critic_params"] == 2 * 16 * (270 - 45)
+    if model == "mlp":
+        assert out["original"]["actor_params"] - out["state"]["actor_params"] == 16 * (270 - 45)
+    else:
+        assert out["original"]["actor_params"] == out["state"]["actor_params"]
+    assert exp.identity(exp.validate(small)) == exp.identity(exp.validate({**small, "mlp_inputs": "state"}))
+    assert exp.identity(exp.validate(small)) != exp.identity(exp.validate({**small, "mlp_inputs": "original"}))
+
+
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
 def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id):
     """With its free path zeroed, the RPP actor's mean commutes with the group (and the paper's

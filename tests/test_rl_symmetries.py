@@ -86,6 +86,16 @@ def test_env_kwargs_give_the_assumed_dims():
         full, _ = gym.make(env_id).reset(seed=0)
         assert full.shape == (sym.full_obs_dim,)
         np.testing.assert_allclose(sym.features(full), sym.features(obs))
+        original, _ = gym.make(env_id, **sym.original_kwargs).reset(seed=0)  # what the original's MLPs saw
+        assert original.shape == (sym.original_obs_dim,)
+        np.testing.assert_allclose(sym.features(original), sym.features(obs))
+        np.testing.assert_array_equal(original[:sym.obs_dim], obs)
+    # only Humanoid's MLPs saw more than the RPP networks' state: cinert, cvel, qfrc_actuator (v2's contact
+    # forces were zero, as Ant's were)
+    assert {e: symmetries.get(e).original_obs_dim for e in ENVS if symmetries.get(e).original_kwargs
+            != symmetries.get(e).env_kwargs} == {"Humanoid-v5": 270}
+    with pytest.raises(ValueError, match="270"):
+        symmetries.get("Humanoid-v5").features(np.zeros(100))
 
 
 # ---- representations ---------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ config:
   variant: verified
   total_steps: 1000000
   checkpoint_every: 50000
+  mlp_inputs: original          # the MLPs see what the original's did (differs on Humanoid only: 270 entries)
 overrides:                      # Table 4's critic tau for the RPP models (baseline .005 everywhere)
   - match: {env: Walker2d-v5, model: rpp_policy}
     set: {tau: 0.004}

@@ -14,6 +14,9 @@
 # then Swimmer's seed 1 and Humanoid-v5 (no RPP critic, as in the paper), 18-37 and 24-35 minutes a job here:
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[1]'
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Humanoid-v5 'grid.model=[mlp,rpp_policy]' 'seeds=[0]'
+# (those two ran before the override below: their MLPs saw the RPP networks' 45-entry state, and the README
+# lists them apart; the same command now gives the original's 270-entry MLP inputs), then Swimmer's seeds 2-3:
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[2,3]'
 name: mujoco_sac_cpu
 experiment: mujoco_sac
 seeds: 4
@@ -25,4 +28,8 @@ config:
   total_steps: 100000
   eval_every: 10000
   checkpoint_every: 10000
+overrides:
+  # Humanoid's MLPs see what the original's saw: cinert, cvel and qfrc_actuator as well (270 entries, not 45)
+  - match: {env: Humanoid-v5}
+    set: {mlp_inputs: original}
 max_attempts: 3

@@ -8,6 +8,9 @@ over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this diffe
   only (the original masked on ``done and not 'TimeLimit.truncated' in info``, the same thing in effect);
 - each evaluation seeds its env (``seed + 10_000 + k`` for the k-th), so that a resumed run evaluates
   on the same episodes as an uninterrupted one (the original seeded the eval env once);
+- ``mlp_inputs: state`` (the default) gives the MLPs the observation the RPP networks see; the original's
+  MLPs saw the raw observation, which on Humanoid also holds cinert, cvel and qfrc_actuator
+  (``mlp_inputs: original``, as the paper grid sets; the other envs are the same either way);
 - the Adam betas default to (0.5, 0.999) for the RPP variants (the appendix; the code's ``--gan_betas``
   flag, off by default there) and (0.9, 0.999) for the MLP baseline.
 ``compile: true`` runs the RPP networks' updates through ``torch.compile`` (the original's were jax-jitted).
@@ -126,7 +129,9 @@ def run(cfg: dict, log) -> dict:
     device = torch.device(log.device)
     torch.manual_seed(seed)
     sym = symmetries.get(cfg["env"], variant=cfg["variant"])
-    env, eval_env = make(cfg["env"], **sym.env_kwargs), make(cfg["env"], **sym.env_kwargs)
+    # the networks' observation: RPP networks take their features from either (sym.features)
+    env_kwargs = sym.original_kwargs if cfg["mlp_inputs"] == "original" else sym.env_kwargs
+    env, eval_env = make(cfg["env"], **env_kwargs), make(cfg["env"], **env_kwargs)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     agent = build_agent(cfg, sym, obs_dim, action_dim, device)
     buffer = ReplayBuffer(obs_dim, action_dim, cfg["buffer_size"] or total, device)
@@ -254,6 +259,11 @@ EXPERIMENT = Experiment(
         "actor_basic_wd": Param("float", 1e-6, "the original's policy weight decay on the free path", min=0),
         "critic_equiv_wd": Param("float", 0.0, "RPP critic's equivariant-path weight decay", min=0),
         "critic_basic_wd": Param("float", 0.0, "RPP critic's free-path weight decay", min=0),
+        "mlp_inputs": Param("str", "state", "what the MLP networks see: state (the observation the RPP networks "
+                                            "take their features from; Humanoid: 45 entries) or original (what the "
+                                            "original's MLPs saw: Humanoid also cinert, cvel, qfrc_actuator, 270 "
+                                            "entries; the other envs the same as state)",
+                            choices=("state", "original"), since="0.6"),
         "small_init": Param("bool", True, "start the actor's output layer 100x smaller"),
         "buffer_size": Param("int", None, "replay capacity (default: total_steps)"),
         "eval_every": Param("int", 10_000, "steps between evaluations", min=1),

@@ -81,6 +81,9 @@ Conventions
 * Observations are the v5 defaults except the ``env_kwargs`` (Ant drops the contact forces, Humanoid
   the cinert/cvel/qfrc_actuator/cfrc_ext blocks, as the original's state transforms did by slicing);
   ``features`` also accepts the default full observation and drops the extra entries in the same way.
+  The original's MLPs saw the raw v2 observation: ``original_kwargs`` makes the v5 one with the same
+  information (Humanoid: all but the contact forces, which were zero in v2; 270 entries; the other envs:
+  ``env_kwargs``, since Ant's v2 contact forces were zero too), and ``features`` accepts it.
 * Every raw observation used here is ``qpos[k:], qvel`` (``k = excluded_qpos`` root coordinates the
   dynamics do not depend on); Hopper/Walker2d clip the velocities in their observations to [-10, 10],
   the checks use the unclipped ones.
@@ -117,6 +120,9 @@ _DT = torch.float64
 HUMANOID_KWARGS = {"include_cinert_in_observation": False, "include_cvel_in_observation": False,
                    "include_qfrc_actuator_in_observation": False, "include_cfrc_ext_in_observation": False}
 ANT_KWARGS = {"include_cfrc_ext_in_observation": False}
+# What the original's MLPs saw of Humanoid-v2 (376 entries): everything but the contact forces, which
+# mujoco-py 2 left at zero (openai/gym#1541): qpos[2:], qvel, cinert, cvel, qfrc_actuator (v5: 270)
+HUMANOID_ORIGINAL_KWARGS = {"include_cfrc_ext_in_observation": False}
 
 
 # ---- quaternions -----------------------------------------------------------------------------------
@@ -189,7 +195,9 @@ class EnvSymmetry:
     ``action_std_rep`` (all bound to ``group``), ``env_kwargs``, ``obs_dim`` (raw observation size with
     ``env_kwargs``), ``state_dim``, ``action_dim``, ``excluded_qpos`` (root coordinates left out of the
     observation), ``state_rows`` / ``action_rows`` (the layout tables), ``exact`` (generator name ->
-    whether it is an exact symmetry of the v5 dynamics), ``notes``.
+    whether it is an exact symmetry of the v5 dynamics), ``original_kwargs`` / ``original_obs_dim`` (the
+    ``gymnasium.make`` options giving what the original's MLP networks saw, and its size: ``env_kwargs``
+    except on Humanoid, whose MLPs saw cinert, cvel and qfrc_actuator too), ``notes``.
     """
     env_id: str
     variant: str
@@ -206,6 +214,8 @@ class EnvSymmetry:
     exact: dict
     root: str = "none"                 # "none", "quat" (quaternion kept in the features), "matrix"
     root_maps: Callable | None = None  # g -> (W, D) 3x3: the root rotation M maps to W M D
+    original_kwargs: dict | None = None  # the original's MLP observation (None: env_kwargs)
+    original_obs_dim: int | None = None
     notes: str = ""
     state_rep: Rep = field(init=False)
     action_rep: Rep = field(init=False)
@@ -215,6 +225,9 @@ class EnvSymmetry:
     _torch_index: dict = field(init=False, repr=False)
 
     def __post_init__(self):
+        if self.original_kwargs is None:
+            object.__setattr__(self, "original_kwargs", dict(self.env_kwargs))
+            object.__setattr__(self, "original_obs_dim", self.obs_dim)
         G = self.group
         srep = _sum([r.rep for r in self.state_rows], G)
         arep = _sum([r.rep for r in self.action_rows], G)
@@ -294,10 +307,12 @@ class EnvSymmetry:
         if not (x.dtype.is_floating_point if is_t else np.issubdtype(x.dtype, np.floating)):
             x = x.to(_DT) if is_t else x.astype(np.float64)
         n = x.shape[-1] if x.ndim else 0
-        if n not in (self.obs_dim, self.full_obs_dim):
+        if n not in (self.obs_dim, self.full_obs_dim, self.original_obs_dim):
+            also = (f", {self.original_obs_dim} (gymnasium.make({self.env_id!r}, **{self.original_kwargs}))"
+                    if self.original_obs_dim not in (None, self.obs_dim, self.full_obs_dim) else "")
             raise ValueError(f"{self.env_id}: observations must have {self.obs_dim} entries (gymnasium.make("
-                             f"{self.env_id!r}, **{self.env_kwargs})) or {self.full_obs_dim} (default), got "
-                             f"shape {tuple(x.shape)}")
+                             f"{self.env_id!r}, **{self.env_kwargs})){also} or {self.full_obs_dim} (default), "
+                             f"got shape {tuple(x.shape)}")
         x = x[..., :self.obs_dim]
         if self.root == "matrix":
             cat = torch.cat if is_t else np.concatenate
@@ -705,7 +720,8 @@ def humanoid(variant: str = "verified") -> EnvSymmetry:
         std = _sum([r.rep for r in action], G)
     names = ("mirror",) if variant == "paper" else ("mirror_y",)
     return EnvSymmetry("Humanoid-v5", variant, G, state, action, middle, std, dict(HUMANOID_KWARGS), 45, 348, 2,
-                       names, {names[0]: False}, root="matrix", root_maps=maps)
+                       names, {names[0]: False}, root="matrix", root_maps=maps,
+                       original_kwargs=dict(HUMANOID_ORIGINAL_KWARGS), original_obs_dim=270)
 
 
 _BUILDERS = {"Hopper-v5": hopper, "HalfCheetah-v5": half_cheetah, "Walker2d-v5": walker2d,
