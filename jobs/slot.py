@@ -241,7 +241,8 @@ class Slot:
         with _capture(log_path):
             self.beat.attach(claim, log, log_path)
             try:
-                summary = exp.run(dict(claim.config), log)
+                # a job queued before a parameter existed runs with its default (the old behaviour)
+                summary = exp.run(exp.complete(claim.config), log)
                 _append(log_path, f"[{time.strftime('%H:%M:%S')}] step {(log.step or 0) + 1}/{log.total or '?'}: "
                                   f"returned {json.dumps(_jsonable(summary))[:400]}\n")
                 if self._storage_retry(label, log.drain) is None:  # every metric row in before the result

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import sqlalchemy as sa
 
-from jobs_fixtures import JobsHarness, assert_one_clean_line, forget_engines
+from jobs_fixtures import JobsHarness, assert_one_clean_line, assert_selftest_metrics, forget_engines
 
 
 @pytest.mark.parametrize("module", ["jobs.status", "jobs.logs", "jobs.export", "analysis.figures", "analysis.rl"])
@@ -45,6 +45,26 @@ def test_a_job_from_newer_code_fails_clearly_instead_of_running_without_its_sett
         assert "has no parameter 'frobnicate'" in first["error"] and "newer code" in first["error"]
         assert "restart the workers" in first["error"] and "\n" not in first["error"]
         assert h.metric_count(1) == 0  # it never ran
+    finally:
+        h.close()
+        forget_engines(h.url)
+
+
+def test_a_job_from_older_code_runs_with_the_later_parameters_at_their_defaults(tmp_path):
+    """A job queued before a parameter was added (``Param.since``: selftest's ``checkpoint_bytes``) has no
+    such key in its stored config: a newer worker runs it with the default, the behaviour it was submitted
+    under, instead of failing every attempt on the missing key."""
+    h = JobsHarness(f"sqlite:///{tmp_path / 'r.db'}", tmp_path)
+    try:
+        h.submit(h.grid("g", seeds=1, config={"steps": 6, "checkpoint_every": 2}))
+        with h.eng.begin() as conn:  # as an rpp from before checkpoint_bytes submitted it
+            conn.execute(sa.text("UPDATE jobs SET config = json_remove(config, '$.checkpoint_bytes')"))
+        assert "checkpoint_bytes" not in h.job(1)["config"]
+        out = h.run_workers()
+        job = h.job(1)
+        assert job["status"] == "done" and job["attempt"] == 1, (job["error"], out)
+        assert "checkpoint_bytes" not in job["config"]  # the stored config (and its hash) left as submitted
+        assert_selftest_metrics(h, 1, 6)
     finally:
         h.close()
         forget_engines(h.url)

@@ -117,6 +117,11 @@ class Experiment:
         return {k: v for k, v in cfg.items()
                 if not (k in self.params and self.params[k].since and v == self.params[k].default)}
 
+    def complete(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
+        """``cfg`` with the parameters added after it was submitted (``Param.since``) at their defaults,
+        which give the behaviour it was submitted under: what a worker runs a stored config as."""
+        return {**{k: p.default for k, p in self.params.items() if p.since and k not in cfg}, **cfg}
+
     def validate(self, cfg: Mapping[str, Any], pending: Iterable[str] = ()) -> dict[str, Any]:
         """Return the full config (defaults filled in), or raise ValidationError naming the key.
 
