@@ -226,12 +226,39 @@ def test_humanoid_mlps_see_what_the_original_s_saw(tmp_path, model):
     assert exp.identity(exp.validate(small)) != exp.identity(exp.validate({**small, "mlp_inputs": "original"}))
 
 
+def test_full_bilinear_family_is_the_original_s_and_trains():
+    """``bilinear_rank: 0``: every RPP block's bilinear layer spans emlp's full family (more parameters than
+    rank 1), the stacked twin critics still equal the two networks one by one, and an update runs."""
+    from rpp.nn import BiLinear
+
+    sym = symmetries.get("Walker2d-v5")
+    agents = {}
+    for rank in (1, 0):
+        cfg = get("mujoco_sac").validate({"env": "Walker2d-v5", "model": "rpp_policy_critic", "bilinear_rank": rank})
+        torch.manual_seed(0)
+        agents[rank] = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    layers = {r: [m for m in a.modules() if isinstance(m, BiLinear)] for r, a in agents.items()}
+    assert len(layers[0]) == len(layers[1]) == 10  # 2 blocks each: actor, two critics, their two targets
+    assert {m.rank for m in layers[0]} == {None} and {m.rank for m in layers[1]} == {1}
+    for full, one in zip(layers[0], layers[1]):
+        assert sum(p.numel() for p in full.parameters()) > sum(p.numel() for p in one.parameters())
+    agent = agents[0]
+    batch = _batch(n=32, obs=sym.obs_dim, act=sym.action_dim)
+    with torch.no_grad():
+        x = torch.cat([sym.features(batch["obs"]), sym.actions_from_env(batch["action"])], -1)
+        one_by_one = torch.stack([q(x).squeeze(-1) for q in agent.critic.q])
+        torch.testing.assert_close(agent.critic(batch["obs"], batch["action"]), one_by_one, rtol=1e-5, atol=1e-6)
+    info = agent.update(batch)
+    assert all(torch.isfinite(v) for v in info.values())
+
+
+@pytest.mark.parametrize("rank", [1, 0], ids=["rank1", "full"])
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
-def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id):
+def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, rank):
     """With its free path zeroed, the RPP actor's mean commutes with the group (and the paper's
-    pseudoscalar/permutation action layout is applied in the env's order)."""
+    pseudoscalar/permutation action layout is applied in the env's order), with either bilinear family."""
     sym = symmetries.get(env_id)
-    cfg = get("mujoco_sac").validate({"env": env_id, "model": "rpp_policy"})
+    cfg = get("mujoco_sac").validate({"env": env_id, "model": "rpp_policy", "bilinear_rank": rank})
     torch.set_default_dtype(torch.float64)
     try:
         agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")

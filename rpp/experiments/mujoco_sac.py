@@ -43,13 +43,15 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
 
     hidden = tuple(cfg["hidden"])
     rpp = cfg["model"] != "mlp"
+    rank = cfg["bilinear_rank"] or None  # 0: emlp's full family
     if rpp:
         actor = RPPActor(sym, var(cfg["actor_equiv_wd"]), var(cfg["actor_basic_wd"]), num_layers=len(hidden),
-                         small_init=cfg["small_init"])
+                         small_init=cfg["small_init"], bilinear_rank=rank)
     else:
         actor = MLPActor(obs_dim, action_dim, hidden, small_init=cfg["small_init"])
     if cfg["model"] == "rpp_policy_critic":
-        critic = RPPTwinQ(sym, var(cfg["critic_equiv_wd"]), var(cfg["critic_basic_wd"]), num_layers=len(hidden))
+        critic = RPPTwinQ(sym, var(cfg["critic_equiv_wd"]), var(cfg["critic_basic_wd"]), num_layers=len(hidden),
+                          bilinear_rank=rank)
     else:
         critic = MLPTwinQ(obs_dim, action_dim, hidden)
     betas = {"auto": (0.5, 0.999) if rpp else (0.9, 0.999), "gan": (0.5, 0.999), "default": (0.9, 0.999)}
@@ -264,6 +266,9 @@ EXPERIMENT = Experiment(
                                             "original's MLPs saw: Humanoid also cinert, cvel, qfrc_actuator, 270 "
                                             "entries; the other envs the same as state)",
                             choices=("state", "original"), since="0.6"),
+        "bilinear_rank": Param("int", 1, "rank of the RPP blocks' bilinear layers (0: emlp's full family, as the "
+                                         "original; Hopper's RPP critic then costs 2.4x per forward + backward)",
+                               min=0, since="0.6"),
         "small_init": Param("bool", True, "start the actor's output layer 100x smaller"),
         "buffer_size": Param("int", None, "replay capacity (default: total_steps)"),
         "eval_every": Param("int", 10_000, "steps between evaluations", min=1),

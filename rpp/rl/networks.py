@@ -131,14 +131,15 @@ class RPPActor(nn.Module):
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
-                 num_layers: int = 2, small_init: bool = True) -> None:
+                 num_layers: int = 2, small_init: bool = True, bilinear_rank: int | None = 1) -> None:
         super().__init__()
         from rpp.nn import RPPEMLP
 
         self.sym = sym
         self.action_dim = sym.action_dim
         self.net = RPPEMLP(sym.state_rep, sym.action_rep + sym.action_std_rep, sym.group, ch=sym.middle_rep,
-                           num_layers=num_layers, equiv_prior_var=equiv_prior_var, basic_prior_var=basic_prior_var)
+                           num_layers=num_layers, equiv_prior_var=equiv_prior_var, basic_prior_var=basic_prior_var,
+                           bilinear_rank=bilinear_rank)
         if small_init:
             _scale_head(self.net, SMALL_INIT)
 
@@ -169,7 +170,7 @@ class RPPTwinQ(nn.Module):
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
-                 num_layers: int = 2) -> None:
+                 num_layers: int = 2, bilinear_rank: int | None = 1) -> None:
         super().__init__()
         from rpp.nn import RPPEMLP
         from rpp.reps import Scalar
@@ -177,7 +178,8 @@ class RPPTwinQ(nn.Module):
         self.sym = sym
         self.q = nn.ModuleList(RPPEMLP(sym.state_rep + sym.action_rep, Scalar, sym.group, ch=sym.middle_rep,
                                        num_layers=num_layers, equiv_prior_var=equiv_prior_var,
-                                       basic_prior_var=basic_prior_var) for _ in range(2))
+                                       basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank)
+                               for _ in range(2))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         from rpp.nn import stacked_forward
