@@ -42,18 +42,25 @@ def sac_jobs(db: str | None, grids: list[str] | None = None) -> pd.DataFrame:
 
 def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` with its own ``env`` label for the jobs whose MLPs saw less than the original's did
-    (``mlp_inputs: state`` on Humanoid), so that tables and figures never pool them with the others."""
+    (``mlp_inputs: state`` on Humanoid) and for those with full bilinear layers (``bilinear_rank: 0``), so
+    that tables and figures never pool them with the others."""
     if df.empty or "env" not in df:
         return df
     from rpp.rl import symmetries
 
-    inputs = (df["mlp_inputs"] if "mlp_inputs" in df else pd.Series(np.nan, index=df.index)).fillna("state")
+    def column(name, default):
+        if name not in df:  # every job queued before the parameter existed
+            return pd.Series(default, index=df.index, dtype=object)
+        return df[name].astype(object).where(df[name].notna(), default)
+
     sizes = {e: s.obs_dim for e in symmetries.ENVS if (s := symmetries.get(e)).original_obs_dim != s.obs_dim}
-    mask = df.env.isin(list(sizes)) & (inputs != "original")
-    if not mask.any():
+    short = df.env.isin(list(sizes)) & (column("mlp_inputs", "state") != "original")
+    full = column("bilinear_rank", 1) == 0
+    if not (short.any() or full.any()):
         return df
     df = df.copy()
-    df.loc[mask, "env"] = df.loc[mask, "env"].map(lambda e: f"{e} (MLPs on the {sizes[e]}-entry state)")
+    df.loc[short, "env"] = df.loc[short, "env"].map(lambda e: f"{e} (MLPs on the {sizes[e]}-entry state)")
+    df.loc[full, "env"] = df.loc[full, "env"] + " (full bilinear layers)"
     return df
 
 

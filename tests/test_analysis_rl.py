@@ -118,3 +118,28 @@ def test_transition_cli_and_notebook(transition_db, monkeypatch):
         assert (tmp / "tr" / f"transition_rollout.{suffix}").stat().st_size > 5000
     outputs = _execute(NOTEBOOKS / "transition.ipynb", monkeypatch, JOBS_DB=url)
     assert any("RPP (verified reps)" in o.get("data", {}).get("text/markdown", "") for o in outputs)
+
+
+def test_runs_with_other_inputs_or_layers_are_never_pooled():
+    """Humanoid runs whose MLPs saw the 45-entry state (mlp_inputs state, or no key: queued before it
+    existed) and runs with full bilinear layers get their own env rows; the others keep the env's name."""
+    import numpy as np
+    import pandas as pd
+
+    from analysis.rl import final_returns, label_inputs
+
+    jobs = pd.DataFrame({
+        "env": ["Humanoid-v5", "Humanoid-v5", "Humanoid-v5", "Hopper-v5", "Hopper-v5", "Hopper-v5"],
+        "model": ["mlp"] * 6, "seed": [0, 1, 0, 0, 1, 0], "status": ["done"] * 6,
+        "mlp_inputs": [np.nan, "state", "original", np.nan, "original", np.nan],
+        "bilinear_rank": [np.nan, 1, 1, np.nan, 1, 0],
+        "summary.final_return": [1.0, 3.0, 10.0, 100.0, 200.0, 5.0], "summary.best_return": [1.0] * 6,
+        "summary.steps": [100] * 6})
+    labelled = label_inputs(jobs)
+    assert labelled.env.tolist() == ["Humanoid-v5 (MLPs on the 45-entry state)"] * 2 + [
+        "Humanoid-v5", "Hopper-v5", "Hopper-v5", "Hopper-v5 (full bilinear layers)"]
+    assert jobs.env.iloc[0] == "Humanoid-v5"  # the input frame is left alone
+    table = final_returns(labelled).set_index("env")
+    assert table.loc["Humanoid-v5", "final return"] == "10" and table.loc["Hopper-v5", "seeds"] == 2
+    assert table.loc["Humanoid-v5 (MLPs on the 45-entry state)", "seeds"] == 2
+    assert label_inputs(jobs.drop(columns=["mlp_inputs", "bilinear_rank"])).env.iloc[0].endswith("45-entry state)")
