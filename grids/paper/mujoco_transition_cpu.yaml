@@ -6,6 +6,9 @@
 #   python -m jobs.submit grids/paper/mujoco_transition_cpu.yaml 'grid.env=[Hopper-v5]' 'seeds=[0,1]'
 # Humanoid-v5 (not in the list below; its paper reps differ from the verified ones, so all three models run):
 #   python -m jobs.submit grids/paper/mujoco_transition_cpu.yaml 'grid.env=[Humanoid-v5]' 'seeds=[0]'
+# (on the buffer of Humanoid's first seed-0 MLP, whose MLPs saw the 45-entry state; the seed has a second MLP job
+# now, with the original's 270-entry inputs, so a new Humanoid seed-0 submission must pick one, e.g. with
+# 'needs.replay_buffer.where.mlp_inputs=original'; the transition models see the same 50 features either way)
 name: mujoco_transition_cpu
 experiment: mujoco_transition
 seeds: 2
