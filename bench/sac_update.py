@@ -11,6 +11,7 @@ Examples:
   python bench/sac_update.py --batch 8                # the cost that does not grow with the batch
   python bench/sac_update.py --per-step --rounds 8 --updates 15   # per env step, as bench/sac.py's rates
   python bench/sac_update.py --models mlp mlp+torchstep rpp_policy rpp_policy+torchstep   # fused steps A/B
+  python bench/sac_update.py --threads 1 --models rpp_policy rpp_policy+dense rpp_policy_critic rpp_policy_critic+dense
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::matmu
 def agent_for(case: str, env: str):
     """The agent of ``case``: a model name, ``+compile`` for torch.compile'd RPP networks, ``+torchstep``
     for optimiser steps through torch's clip_grad_norm_ and Optimizer.step (the code before SAC's fused
-    steps; the same numbers bit for bit)."""
+    steps; the same numbers bit for bit), ``+dense`` for ``equiv_adam: dense`` (rpp.optim.ProjectedAdam)."""
     from rpp.experiments import get
     from rpp.experiments.mujoco_sac import build_agent
     from rpp.rl import symmetries
@@ -40,7 +41,8 @@ def agent_for(case: str, env: str):
 
     exp = get("mujoco_sac")
     model, _, how = case.partition("+")
-    cfg = exp.validate({"env": env, "model": model, "seed": 0, "compile": how == "compile"})
+    cfg = exp.validate({"env": env, "model": model, "seed": 0, "compile": how == "compile",
+                        "equiv_adam": "dense" if how == "dense" else "coefficients"})
     sym = symmetries.get(env, variant=cfg["variant"])
     probe = make(env, **sym.env_kwargs)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
@@ -49,8 +51,8 @@ def agent_for(case: str, env: str):
     if how == "torchstep":
         for fused in (agent.actor_step, agent.critic_step, agent.alpha_step):
             fused.fast = False
-    elif how not in ("", "compile"):
-        raise ValueError(f"unknown case suffix {how!r} in {case!r} (compile, torchstep)")
+    elif how not in ("", "compile", "dense"):
+        raise ValueError(f"unknown case suffix {how!r} in {case!r} (compile, torchstep, dense)")
     return agent, obs_dim, action_dim
 
 
@@ -112,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     agents = {}
     for m in args.models:
-        if m.partition("+")[2] not in ("", "compile", "torchstep"):
-            ap.error(f"unknown case suffix in {m!r} (compile, torchstep)")
+        if m.partition("+")[2] not in ("", "compile", "torchstep", "dense"):
+            ap.error(f"unknown case suffix in {m!r} (compile, torchstep, dense)")
         try:
             agent, obs_dim, action_dim = agent_for(m, args.env)
         except ValueError as e:  # an unknown model or env (rpp.experiments' ValidationError, gymnasium's)

@@ -252,6 +252,41 @@ def test_full_bilinear_family_is_the_original_s_and_trains():
     assert all(torch.isfinite(v) for v in info.values())
 
 
+def test_dense_adam_moments_are_the_original_s_and_resume():
+    """``equiv_adam: dense``: the RPP networks' equivariant layers get ProjectedAdam (dense moments, as the
+    original's Adam on projected full matrices), the MLPs keep the fused Adam; updates differ from the
+    coefficient form, and a checkpointed agent continues exactly."""
+    from rpp.optim import ProjectedAdam
+
+    sym = symmetries.get("Hopper-v5")
+    batch = _batch(n=32, obs=sym.obs_dim, act=sym.action_dim)
+    agents = {}
+    for model in ("rpp_policy", "rpp_policy_critic"):
+        for form in ("coefficients", "dense"):
+            cfg = get("mujoco_sac").validate({"env": "Hopper-v5", "model": model, "equiv_adam": form})
+            torch.manual_seed(0)
+            agents[model, form] = agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+            for _ in range(3):
+                info = agent.update(batch)
+            assert all(torch.isfinite(v) for v in info.values())
+    assert type(agents["rpp_policy", "dense"].actor_opt) is ProjectedAdam
+    assert type(agents["rpp_policy", "dense"].critic_opt) is torch.optim.Adam  # MLP critics
+    assert type(agents["rpp_policy_critic", "dense"].critic_opt) is ProjectedAdam
+    assert type(agents["rpp_policy_critic", "coefficients"].actor_opt) is torch.optim.Adam
+    a, b = (agents["rpp_policy_critic", f].actor.state_dict() for f in ("coefficients", "dense"))
+    assert any(not torch.allclose(a[k], b[k]) for k in a if "coeff" in k)
+
+    agent = agents["rpp_policy_critic", "dense"]
+    saved = copy.deepcopy(agent.training_state())
+    straight = [agent.update(batch)["critic_loss"] for _ in range(2)]
+    cfg = get("mujoco_sac").validate({"env": "Hopper-v5", "model": "rpp_policy_critic", "equiv_adam": "dense"})
+    again = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    again.load_training_state(saved)
+    assert [again.update(batch)["critic_loss"] for _ in range(2)] == straight
+    first = next(m for m in again.actor.modules() if hasattr(m, "weight_basis"))
+    assert again.actor_opt.state[first.weight_coeff]["exp_avg"].shape == (first.out_features, first.in_features)
+
+
 @pytest.mark.parametrize("rank", [1, 0], ids=["rank1", "full"])
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
 def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, rank):

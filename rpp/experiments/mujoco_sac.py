@@ -57,7 +57,7 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
     betas = {"auto": (0.5, 0.999) if rpp else (0.9, 0.999), "gan": (0.5, 0.999), "default": (0.9, 0.999)}
     sac_cfg = SACConfig(gamma=cfg["gamma"], tau=cfg["tau"], lr=cfg["lr"], betas=betas[cfg["adam_betas"]],
                         grad_clip=cfg["grad_clip"] or None, init_temperature=cfg["init_temperature"],
-                        target_entropy=cfg["target_entropy"])
+                        target_entropy=cfg["target_entropy"], equiv_adam=cfg["equiv_adam"])
     gen = torch.Generator(device=device).manual_seed(cfg["seed"])
     agent = SAC(actor.to(device), critic.to(device), action_dim, sac_cfg, generator=gen)
     if cfg["compile"]:
@@ -269,6 +269,11 @@ EXPERIMENT = Experiment(
         "bilinear_rank": Param("int", 1, "rank of the RPP blocks' bilinear layers (0: emlp's full family, as the "
                                          "original; Hopper's RPP critic then costs 2.4x per forward + backward)",
                                min=0, since="0.6"),
+        "equiv_adam": Param("str", "coefficients", "where Adam keeps its moments for the RPP networks' "
+                                                   "equivariant layers: coefficients (in their orthonormal basis) "
+                                                   "or dense (the weight entries, as the original's Adam on the "
+                                                   "full matrices it projects: rpp.optim.ProjectedAdam)",
+                            choices=("coefficients", "dense"), since="0.6"),
         "small_init": Param("bool", True, "start the actor's output layer 100x smaller"),
         "buffer_size": Param("int", None, "replay capacity (default: total_steps)"),
         "eval_every": Param("int", 10_000, "steps between evaluations", min=1),

@@ -21,6 +21,7 @@ from typing import Callable
 import torch
 from torch import nn
 
+from ..optim import ProjectedAdam, projected_bases
 from .networks import tanh_gaussian, tanh_gaussian_sample
 
 
@@ -35,6 +36,9 @@ class SACConfig:
     grad_clip: float | None = 0.5
     init_temperature: float = 1.0
     target_entropy: float | None = None  # None: -|A| / 2
+    # "coefficients": Adam on the equivariant layers' basis coefficients; "dense": its moments on the
+    # dense entries, as the original's Adam on the full matrices it projects (rpp.optim.ProjectedAdam)
+    equiv_adam: str = "coefficients"
 
 
 class _FusedStep:
@@ -85,9 +89,14 @@ class _FusedStep:
         return self._state[1:]
 
 
-def _adam(params, cfg: SACConfig) -> torch.optim.Adam:
+def _adam(params, cfg: SACConfig, module: nn.Module | None = None) -> torch.optim.Optimizer:
     params = list(params)
     kw = {"lr": cfg.lr, "betas": cfg.betas, "eps": 1e-8}
+    if cfg.equiv_adam not in ("coefficients", "dense"):
+        raise ValueError(f"SACConfig.equiv_adam must be 'coefficients' or 'dense', not {cfg.equiv_adam!r}")
+    bases = projected_bases(module) if module is not None and cfg.equiv_adam == "dense" else {}
+    if bases:
+        return ProjectedAdam(params, bases, **kw)
     if all(p.device.type == "cpu" for p in params):
         kw["fused"] = True  # one kernel per step for all parameters
     return torch.optim.Adam(params, **kw)
@@ -116,8 +125,8 @@ class SAC(nn.Module):
         self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
-        self.actor_opt = _adam(self._actor_params, self.cfg)
-        self.critic_opt = _adam(self._critic_params, self.cfg)
+        self.actor_opt = _adam(self._actor_params, self.cfg, self.actor)
+        self.critic_opt = _adam(self._critic_params, self.cfg, self.critic)
         self.alpha_opt = _adam([self.log_alpha], self.cfg)
         # each optimiser's clip + step (bench/sac_update.py's +torchstep turns their fast paths off)
         self.actor_step = _FusedStep(self.actor_opt, self._actor_params)
