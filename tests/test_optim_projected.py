@@ -134,3 +134,35 @@ def test_rejects_bad_settings():
         ProjectedAdam([p], {}, lr=-1.0)
     with pytest.raises(ValueError, match="invalid ProjectedAdam"):
         ProjectedAdam([p], {}, betas=(1.0, 0.9))
+
+
+def test_experiments_build_it_from_the_model():
+    from rpp.experiments import get
+    from rpp.experiments.training import make_optimizer
+
+    layer, _, _ = _pair("SO2_tensors", True, torch.float32)
+    for name, objax in (("adam_dense", False), ("objax_adam_dense", True)):
+        for exp in ("windy_pendulum", "inertia", "uci", "mujoco_transition"):
+            get(exp).params["optimizer"].check("optimizer", name)
+        opt = make_optimizer(layer.parameters(), {"lr": 1e-3, "optimizer": name}, layer)
+        assert type(opt) is ProjectedAdam and opt.defaults["objax"] is objax
+        assert set(map(id, opt.bases)) == {id(layer.weight_coeff), id(layer.bias_coeff)}
+    with pytest.raises(ValueError, match="needs the model"):
+        make_optimizer(layer.parameters(), {"lr": 1e-3, "optimizer": "adam_dense"})
+
+
+def test_windy_pendulum_emlp_trains_with_it(tmp_path):
+    """(Under objax's Adam the two forms coincide while the gradients sit far below sqrt(eps), as in
+    these three tiny epochs: the update is then plain gradient descent, the same in any orthonormal basis.
+    torch's Adam tells them apart from the first step.)"""
+    import numpy as np
+
+    from rpp.experiments import PrintLogger, get
+
+    exp = get("windy_pendulum")
+    tiny = {"model": "emlp", "epochs": 3, "ch": 16, "num_layers": 2, "n_train": 32, "n_test": 32,
+            "batch_size": 16, "eval_every": 3, "checkpoint_every": 0, "method": "rk4", "seed": 0}
+    outs = {o: exp.run(exp.validate({**tiny, "optimizer": o}), PrintLogger(tmp_path / o, every=10**9))
+            for o in ("adam", "adam_dense", "objax_adam_dense")}
+    assert all(np.isfinite(v["test_mse"]) for v in outs.values())
+    assert outs["adam"]["test_mse"] != outs["adam_dense"]["test_mse"]

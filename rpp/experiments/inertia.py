@@ -59,7 +59,7 @@ def run(cfg: dict, log) -> dict:
     t0 = time.perf_counter()
     model = build_model(cfg["model"], rep_in, rep_out, G, cfg).to(device)
     build_s = time.perf_counter() - t0
-    opt = make_optimizer(model.parameters(), cfg)
+    opt = make_optimizer(model.parameters(), cfg, model)
 
     def test_mse() -> float:
         model.eval()

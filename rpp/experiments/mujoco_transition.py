@@ -153,7 +153,7 @@ def run(cfg: dict, log) -> dict:
 
     net = build_net(cfg, sym, device)
     model = DeltaModel(net)
-    opt = make_optimizer(net.parameters(), cfg)
+    opt = make_optimizer(net.parameters(), cfg, net)
     horizons = [h for h in cfg["horizons"] if h <= cfg["heldout_len"]]
 
     bound = cfg["clip_states"] * float(tr_x.abs().max()) if cfg["clip_states"] else None

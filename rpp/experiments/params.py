@@ -30,8 +30,11 @@ def training_params(epochs: int, eval_every: int, checkpoint_every: int = 50, ba
 def optimizer_param() -> dict[str, Param]:
     """Which Adam :func:`rpp.experiments.training.make_optimizer` builds (added after jobs ran with torch's)."""
     return {"optimizer": Param("str", "adam", "adam: torch's Adam; objax_adam: objax's, as the original "
-                               "code trained (eps inside the square root: rpp.optim.ObjaxAdam)",
-                               choices=("adam", "objax_adam"), since="0.5")}
+                               "code trained (eps inside the square root: rpp.optim.ObjaxAdam); adam_dense, "
+                               "objax_adam_dense: the same with the equivariant layers' Adam moments on their "
+                               "dense weight entries, as the original's full projected matrices "
+                               "(rpp.optim.ProjectedAdam)",
+                               choices=("adam", "objax_adam", "adam_dense", "objax_adam_dense"), since="0.5")}
 
 
 def model_params(model: str = "rpp", ch: int = 384, num_layers: int = 3, help: str = "network") -> dict[str, Param]:

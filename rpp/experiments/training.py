@@ -5,11 +5,21 @@ from __future__ import annotations
 from typing import Any, Callable
 
 
-def make_optimizer(params: Any, cfg: dict) -> Any:
-    """The Adam of ``cfg["optimizer"]`` (torch's by default, or :class:`rpp.optim.ObjaxAdam`) at ``cfg["lr"]``."""
+def make_optimizer(params: Any, cfg: dict, model: Any = None) -> Any:
+    """The Adam of ``cfg["optimizer"]`` at ``cfg["lr"]``: torch's (``adam``, the default), objax's
+    (``objax_adam``, :class:`rpp.optim.ObjaxAdam`), or either with the equivariant layers' moments on
+    their dense weight entries as the original's full projected matrices had them (``adam_dense``,
+    ``objax_adam_dense``: :class:`rpp.optim.ProjectedAdam` over ``model``'s layers)."""
     import torch
 
-    if cfg.get("optimizer", "adam") == "objax_adam":
+    name = cfg.get("optimizer", "adam")
+    if name.endswith("_dense"):
+        from rpp.optim import ProjectedAdam, projected_bases
+
+        if model is None:
+            raise ValueError(f"optimizer {name!r} needs the model (make_optimizer(params, cfg, model))")
+        return ProjectedAdam(params, projected_bases(model), lr=cfg["lr"], objax=name == "objax_adam_dense")
+    if name == "objax_adam":
         from rpp.optim import ObjaxAdam
 
         return ObjaxAdam(params, lr=cfg["lr"])

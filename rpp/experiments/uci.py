@@ -161,7 +161,7 @@ def run(cfg: dict, log) -> dict:
     Xte, yte = t(imgs[n_fit:]), t((y[n_fit:] - my) / sy)
 
     net = build_net(cfg["model"], shape, cfg, n_tr, device)
-    opt = make_optimizer(net.parameters(), cfg)
+    opt = make_optimizer(net.parameters(), cfg, net)
     epochs = cfg["epochs"]
 
     def predict(x):

@@ -181,7 +181,7 @@ def run(cfg: dict, log) -> dict:
     t0 = time.perf_counter()
     model = build_model(cfg["model"], rep_in, Scalar(G), G, mcfg, hamiltonian=True).to(device)
     build_s = time.perf_counter() - t0
-    opt = make_optimizer(model.parameters(), cfg)
+    opt = make_optimizer(model.parameters(), cfg, model)
     bs = min(cfg["batch_size"], n_tr)
 
     def mse(batch) -> torch.Tensor:
