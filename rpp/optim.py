@@ -25,56 +25,6 @@ import torch
 __all__ = ["ObjaxAdam", "ProjectedAdam", "projected_bases"]
 
 
-class ObjaxAdam(torch.optim.Optimizer):
-    """Adam as ``objax.optimizer.Adam`` computes it (``eps`` inside the square root).
-
-    Args:
-        params: parameters or parameter groups, as for :class:`torch.optim.Adam`.
-        lr: learning rate.
-        betas: ``(beta1, beta2)``.
-        eps: added to the second moment before its square root (objax's default, 1e-8).
-
-    Examples::
-
-        >>> w = torch.nn.Parameter(torch.ones(3))
-        >>> opt = ObjaxAdam([w], lr=0.1)
-        >>> (w ** 2).sum().backward(); opt.step()
-        >>> w.detach()
-        tensor([0.9000, 0.9000, 0.9000])
-    """
-
-    def __init__(self, params: Iterable, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
-        if lr < 0 or eps < 0 or not (0.0 <= betas[0] < 1.0 and 0.0 <= betas[1] < 1.0):
-            raise ValueError(f"invalid ObjaxAdam settings lr={lr}, betas={betas}, eps={eps}")
-        super().__init__(params, {"lr": lr, "betas": tuple(betas), "eps": eps})
-
-    @torch.no_grad()
-    def step(self, closure=None):
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            beta1, beta2 = group["betas"]
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                state = self.state[p]
-                if not state:
-                    state["step"] = torch.zeros((), dtype=torch.float64)
-                    state["exp_avg"] = torch.zeros_like(p)
-                    state["exp_avg_sq"] = torch.zeros_like(p)
-                state["step"] += 1
-                t = float(state["step"])
-                g, m, v = p.grad, state["exp_avg"], state["exp_avg_sq"]
-                m.lerp_(g, 1 - beta1)      # m += (1 - beta1) (g - m)
-                v.lerp_(g * g, 1 - beta2)  # v += (1 - beta2) (g^2 - v)
-                lr_t = group["lr"] * math.sqrt(1 - beta2 ** t) / (1 - beta1 ** t)
-                p.addcdiv_(m, (v + group["eps"]).sqrt_(), value=-lr_t)
-        return loss
-
-
 def projected_bases(module: torch.nn.Module) -> dict[torch.Tensor, Any]:
     """The coefficient parameters of every :class:`~rpp.nn.EquivariantLinear` (and RPP linear) in
     ``module``, each mapped to the :class:`~rpp.nn.HomBasis` it spans: the parameters the original code
@@ -119,9 +69,10 @@ class ProjectedAdam(torch.optim.Optimizer):
     def __init__(self, params: Iterable, bases: Mapping[torch.Tensor, Any], lr: float = 1e-3,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8, objax: bool = False) -> None:
         if lr < 0 or eps < 0 or not (0.0 <= betas[0] < 1.0 and 0.0 <= betas[1] < 1.0):
-            raise ValueError(f"invalid ProjectedAdam settings lr={lr}, betas={betas}, eps={eps}")
-        super().__init__(params, {"lr": lr, "betas": tuple(betas), "eps": eps, "objax": bool(objax)})
+            raise ValueError(f"invalid {type(self).__name__} settings lr={lr}, betas={betas}, eps={eps}")
+        super().__init__(params, {"lr": lr, "betas": tuple(betas), "eps": eps})
         self.bases = dict(bases)
+        self.objax = bool(objax)  # not a group entry: ObjaxAdam checkpoints from before load as they were
 
     @staticmethod
     def _transpose(basis: Any, p: torch.Tensor, dense: torch.Tensor) -> torch.Tensor:
@@ -153,12 +104,40 @@ class ProjectedAdam(torch.optim.Optimizer):
                 state["step"] += 1
                 t = float(state["step"])
                 m, v = state["exp_avg"], state["exp_avg_sq"]
-                m.lerp_(g, 1 - beta1)
-                v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                bc1, bc2 = 1 - beta1 ** t, 1 - beta2 ** t
-                if group["objax"]:
-                    update = m / (v + eps).sqrt() * (lr * math.sqrt(bc2) / bc1)
+                m.lerp_(g, 1 - beta1)  # m += (1 - beta1) (g - m)
+                if self.objax:  # v += (1 - beta2) (g^2 - v); p -= lr_t m / sqrt(v + eps)
+                    v.lerp_(g * g, 1 - beta2)
+                    denom = (v + eps).sqrt_()
+                    value = -lr * math.sqrt(1 - beta2 ** t) / (1 - beta1 ** t)
                 else:  # torch.optim.Adam's arithmetic
-                    update = m / (v.sqrt() / math.sqrt(bc2) + eps) * (lr / bc1)
-                p.sub_(update if basis is None else self._transpose(basis, p, update))
+                    v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+                    denom = (v.sqrt() / math.sqrt(1 - beta2 ** t)).add_(eps)
+                    value = -lr / (1 - beta1 ** t)
+                if basis is None:
+                    p.addcdiv_(m, denom, value=value)
+                else:
+                    p.add_(self._transpose(basis, p, torch.zeros_like(m).addcdiv_(m, denom, value=value)))
         return loss
+
+
+class ObjaxAdam(ProjectedAdam):
+    """Adam as ``objax.optimizer.Adam`` computes it (``eps`` inside the square root).
+
+    Args:
+        params: parameters or parameter groups, as for :class:`torch.optim.Adam`.
+        lr: learning rate.
+        betas: ``(beta1, beta2)``.
+        eps: added to the second moment before its square root (objax's default, 1e-8).
+
+    Examples::
+
+        >>> w = torch.nn.Parameter(torch.ones(3))
+        >>> opt = ObjaxAdam([w], lr=0.1)
+        >>> (w ** 2).sum().backward(); opt.step()
+        >>> w.detach()
+        tensor([0.9000, 0.9000, 0.9000])
+    """
+
+    def __init__(self, params: Iterable, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        super().__init__(params, {}, lr=lr, betas=betas, eps=eps, objax=True)
