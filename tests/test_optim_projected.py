@@ -145,7 +145,7 @@ def test_experiments_build_it_from_the_model():
         for exp in ("windy_pendulum", "inertia", "uci", "mujoco_transition"):
             get(exp).params["optimizer"].check("optimizer", name)
         opt = make_optimizer(layer.parameters(), {"lr": 1e-3, "optimizer": name}, layer)
-        assert type(opt) is ProjectedAdam and opt.defaults["objax"] is objax
+        assert type(opt) is ProjectedAdam and opt.objax is objax
         assert set(map(id, opt.bases)) == {id(layer.weight_coeff), id(layer.bias_coeff)}
     with pytest.raises(ValueError, match="needs the model"):
         make_optimizer(layer.parameters(), {"lr": 1e-3, "optimizer": "adam_dense"})
