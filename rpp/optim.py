@@ -48,9 +48,9 @@ class ProjectedAdam(torch.optim.Optimizer):
     ``Q grad_c`` (the projected gradient ``P dL/dW``, what the original's full matrix ``w`` receives),
     runs Adam's moments and division on those dense entries, and moves ``c`` by ``Q^T`` of the dense
     step: ``W`` follows exactly the path Adam on ``w`` with ``W = P w`` takes. Other parameters get
-    plain Adam. A weight decay on the original's ``w`` also shrinks its component outside the
-    subspace, which feeds Adam's second moments there; a prior on ``c`` does not (with the original
-    SAC's 1e-6 the difference is below float32 resolution).
+    plain Adam. Exact where the original's loss did not decay ``w`` (its EMLPs, SAC's critics): a decay
+    ``wd |w|^2`` there also acts on ``w``'s component outside the subspace, whose gradient ``2 wd w_perp``
+    enters Adam's moments; this optimiser has no such component (a prior on ``c`` is ``wd |P w|^2``).
 
     Args:
         params: parameters or parameter groups, as for :class:`torch.optim.Adam`.
