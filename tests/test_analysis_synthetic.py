@@ -102,7 +102,6 @@ def test_readme_table_is_registered(windy_db):
     assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original",
                                                               "windy_pendulum_objax_adam",
                                                               "windy_pendulum_objax_adam_early_rpp",
-                                                              "windy_pendulum_objax_adam_dense",
                                                               "windy_pendulum_decayed_baselines")
     md = report.compute("windy_pendulum_protocols", windy_db[0])
     assert "original code's table" in md and "0.000936" in md
