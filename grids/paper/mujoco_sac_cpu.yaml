@@ -16,7 +16,7 @@
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Humanoid-v5 'grid.model=[mlp,rpp_policy]' 'seeds=[0]'
 # (those two ran before the override below: their MLPs saw the RPP networks' 45-entry state, and the README
 # lists them apart; the same command now gives the original's 270-entry MLP inputs, run in a later session:
-# 28-51 minutes a job beside another run), then Swimmer's seeds 2-3 of the MLP (24 minutes a job):
+# 42 and 51 minutes of training beside another run), then Swimmer's seeds 2-3 of the MLP (24 minutes a job):
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[2,3]' 'grid.model=[mlp]'
 name: mujoco_sac_cpu
 experiment: mujoco_sac
