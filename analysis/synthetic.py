@@ -57,6 +57,8 @@ ROWS = [("windy_pendulum", "test_mse", "ours: exact data, test split"),
         ("windy_pendulum_objax_adam", "test_mse", "original protocol and optimiser (objax's Adam): held-out test split"),
         ("windy_pendulum_objax_adam_early_rpp", "val_mse",
          "original protocol and optimiser, RPP initialised as before 24f7264: val split"),
+        ("windy_pendulum_objax_adam_dense", "val_mse",
+         "original protocol and optimiser, Adam's moments on the dense weight entries as the original's: val split"),
         ("windy_pendulum_decayed_baselines", "val_mse",
          "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split")]
 WINDY_GRIDS = tuple(dict.fromkeys(g for g, _, _ in ROWS))

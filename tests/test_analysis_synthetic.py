@@ -29,6 +29,7 @@ def windy_db(tmp_path_factory):
               (ROOT / "grids/paper/windy_pendulum_decayed_baselines.yaml", ["seeds=[0]", "grid.model=[mlp]", *TINY]),
               (ROOT / "grids/paper/windy_pendulum_objax_adam.yaml", ["seeds=[0]", "grid.model=[mlp]", *TINY]),
               (ROOT / "grids/paper/windy_pendulum_objax_adam_early_rpp.yaml", ["seeds=[0]", *TINY]),
+              (ROOT / "grids/paper/windy_pendulum_objax_adam_dense.yaml", ["seeds=[0]", "grid.model=[rpp]", *TINY]),
               (ROOT / "grids/paper/inertia.yaml", ["seeds=[0]", *small]),
               (ROOT / "grids/paper/equivariance_learned.yaml",
                ["seeds=[0,1]", "config.epochs=31", "config.ch=16", "config.num_layers=1", "config.n_train=64",
@@ -61,13 +62,16 @@ def test_synthetic_cli_writes_table_csv_and_figure(windy_db):
                       "original protocol and optimiser (objax's Adam): val split",
                       "original protocol and optimiser (objax's Adam): held-out test split",
                       "original protocol and optimiser, RPP initialised as before 24f7264: val split",
+                      "original protocol and optimiser, Adam's moments on the dense weight entries as the "
+                      "original's: val split",
                       "original protocol, MLP and EMLP decayed as its runner did before 4018c0c: val split",
                       "original code's table (10 trials, val split)"]
     assert "±" in table[2] and table[2].endswith("| 2 | 2 / 2 / 2 |")  # two seeds of ours: a spread; 2 epochs
     assert table[3].endswith("| 1 / 0 / 1 |")  # the original protocol ran MLP and RPP only
     assert table[5].endswith("| - | - | 2 | 1 / 0 / 0 |") and table[6].endswith("| 1 / 0 / 0 |")  # objax's Adam: MLP
     assert table[7].startswith("| original protocol and optimiser, RPP") and table[7].endswith("| 0 / 0 / 1 |")
-    assert table[8].endswith("| - | - | 2 | 1 / 0 / 0 |")  # the decayed baselines: the MLP only here
+    assert table[8].endswith("| 0 / 0 / 1 |")  # the dense-moment objax runs: RPP only here
+    assert table[9].endswith("| - | - | 2 | 1 / 0 / 0 |")  # the decayed baselines: the MLP only here
     csv = pd.read_csv(tmp / "figs" / "windy_pendulum_table.csv")
     assert {"protocol", "model", "mean", "std", "n"} <= set(csv.columns) and csv["mean"].dtype == float
     for name in ("windy_pendulum", "prior_var_modified_inertia", "equivariance_learned"):
@@ -102,6 +106,7 @@ def test_readme_table_is_registered(windy_db):
     assert report.TABLES["windy_pendulum_protocols"].grids == ("windy_pendulum", "windy_pendulum_original",
                                                               "windy_pendulum_objax_adam",
                                                               "windy_pendulum_objax_adam_early_rpp",
+                                                              "windy_pendulum_objax_adam_dense",
                                                               "windy_pendulum_decayed_baselines")
     md = report.compute("windy_pendulum_protocols", windy_db[0])
     assert "original code's table" in md and "0.000936" in md
