@@ -27,6 +27,7 @@ sys.path = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != Pat
 
 import torch  # noqa: E402
 
+SUFFIXES = ("", "compile", "torchstep", "dense")  # MODEL+SUFFIX cases (agent_for)
 MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::matmul"}
 
 
@@ -51,8 +52,8 @@ def agent_for(case: str, env: str):
     if how == "torchstep":
         for fused in (agent.actor_step, agent.critic_step, agent.alpha_step):
             fused.fast = False
-    elif how not in ("", "compile", "dense"):
-        raise ValueError(f"unknown case suffix {how!r} in {case!r} (compile, torchstep, dense)")
+    elif how not in SUFFIXES:
+        raise ValueError(f"unknown case suffix {how!r} in {case!r} ({', '.join(SUFFIXES[1:])})")
     return agent, obs_dim, action_dim
 
 
@@ -114,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     agents = {}
     for m in args.models:
-        if m.partition("+")[2] not in ("", "compile", "torchstep", "dense"):
-            ap.error(f"unknown case suffix in {m!r} (compile, torchstep, dense)")
+        if m.partition("+")[2] not in SUFFIXES:
+            ap.error(f"unknown case suffix in {m!r} ({', '.join(SUFFIXES[1:])})")
         try:
             agent, obs_dim, action_dim = agent_for(m, args.env)
         except ValueError as e:  # an unknown model or env (rpp.experiments' ValidationError, gymnasium's)
