@@ -287,6 +287,67 @@ def test_dense_adam_moments_are_the_original_s_and_resume():
     assert again.actor_opt.state[first.weight_coeff]["exp_avg"].shape == (first.out_features, first.in_features)
 
 
+def test_original_init_draws_the_flax_layers_variances():
+    """``rpp_init: original``: each RPP linear layer's equivariant coefficients (an orthonormal basis of a
+    projected lecun-normal ``w``) have variance ``1 / out``, its free weight and bias ``1e-6 / out``, its
+    equivariant bias is zero; the actor's head reads ``|A|`` as the fan-in (two flax heads) and starts
+    100x smaller; draws are truncated at two sigmas; the gates' free weights stay at 1e-3."""
+    from rpp.nn import RPPGatedNonlinearity, RPPLinear
+
+    sym = symmetries.get("Hopper-v5")
+    agents = {}
+    for init in ("ours", "original"):
+        cfg = get("mujoco_sac").validate({"env": "Hopper-v5", "model": "rpp_policy_critic", "rpp_init": init})
+        torch.manual_seed(0)
+        agents[init] = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    agent = agents["original"]
+    critic_layers = [m for m in agent.critic.q[0].modules() if isinstance(m, RPPLinear)]
+    actor_layers = [m for m in agent.actor.modules() if isinstance(m, RPPLinear)]
+    assert len(critic_layers) == len(actor_layers) == 3
+    cases = [(m, m.out_features, 1.0) for m in critic_layers + actor_layers[:-1]]
+    cases.append((actor_layers[-1], sym.action_dim, 0.01))
+    for m, fan, scale in cases:
+        var, n = scale**2 / fan, m.weight_basic.numel()
+        tol = 4 * math.sqrt(2 / n) + 0.05  # sampling error of a variance estimate, and the truncation
+        assert abs(m.weight_basic.double().pow(2).mean().item() / (1e-6 * var) - 1) < tol
+        assert m.weight_basic.abs().max().item() <= 2 * 1e-3 * math.sqrt(var) / 0.8796 * 1.0001
+        if m.weight_coeff.numel() >= 50:
+            assert abs(m.weight_coeff.double().pow(2).mean().item() / var - 1) < 4 * math.sqrt(2 / m.weight_coeff.numel()) + 0.05
+        assert m.bias_coeff.abs().max().item() == 0.0
+        assert 0 < m.bias_basic.abs().max().item() <= 2 * 1e-3 * scale / math.sqrt(fan) / 0.8796 * 1.0001
+    ours_head = [m for m in agents["ours"].critic.q[0].modules() if isinstance(m, RPPLinear)][-1]
+    head = critic_layers[-1]
+    assert head.out_features == 1  # orthogonal unit rows start ~16x smaller than lecun with fan-in 1:
+    assert head.weight_coeff.pow(2).mean() > 10 * ours_head.weight_coeff.pow(2).mean()
+    gates = [[m.weight_basic for m in agents[i].modules() if isinstance(m, RPPGatedNonlinearity)] for i in agents]
+    assert len(gates[0]) == 10 and all(torch.equal(x, y) for x, y in zip(*gates))  # 1e-3 in both
+    with pytest.raises(ValueError, match="init must be one of"):
+        from rpp.rl.networks import RPPActor
+        RPPActor(sym, init="flax")
+    with pytest.raises(ValueError, match="rpp_init"):
+        get("mujoco_sac").validate({"env": "Hopper-v5", "rpp_init": "flax"})
+
+
+def test_original_init_keeps_the_equivariant_path_equivariant():
+    """With the original's initialisation and the free path zeroed, the RPP actor is still equivariant
+    (Walker2d's leg swap: the head's two flax heads are one map here)."""
+    sym = symmetries.get("Walker2d-v5")
+    cfg = get("mujoco_sac").validate({"env": "Walker2d-v5", "model": "rpp_policy", "rpp_init": "original"})
+    torch.set_default_dtype(torch.float64)
+    try:
+        agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    finally:
+        torch.set_default_dtype(torch.float32)
+    agent.actor.net.zero_free_()
+    obs = np.random.default_rng(1).normal(size=(16, sym.obs_dim))
+    for _, g in sym.check_elements():
+        with torch.no_grad():
+            m1 = agent.actor(torch.as_tensor(sym.transform_obs(obs, g)))[0].numpy()
+            m0 = agent.actor(torch.as_tensor(obs))[0].numpy()
+        np.testing.assert_allclose(m1, sym.transform_actions(m0, g), atol=1e-9)
+        assert np.abs(m0).max() > 1e-4  # a mean that is not (near) zero
+
+
 @pytest.mark.parametrize("rank", [1, 0], ids=["rank1", "full"])
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
 def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, rank):

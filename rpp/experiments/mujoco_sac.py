@@ -12,7 +12,9 @@ over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this diffe
   MLPs saw the raw observation, which on Humanoid also holds cinert, cvel and qfrc_actuator
   (``mlp_inputs: original``, as the paper grid sets; the other envs are the same either way);
 - the Adam betas default to (0.5, 0.999) for the RPP variants (the appendix; the code's ``--gan_betas``
-  flag, off by default there) and (0.9, 0.999) for the MLP baseline.
+  flag, off by default there) and (0.9, 0.999) for the MLP baseline;
+- the RPP networks' linear layers start as :class:`rpp.nn.RPPLinear` does (``rpp_init: ours``); ``rpp_init:
+  original`` starts them as the original's flax layers (:func:`rpp.rl.networks.original_init_`).
 ``compile: true`` runs the RPP networks' updates through ``torch.compile`` (the original's were jax-jitted).
 
 Checkpoints (every ``checkpoint_every`` steps): networks, targets, optimisers, temperature, the replay
@@ -46,12 +48,12 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
     rank = cfg["bilinear_rank"] or None  # 0: emlp's full family
     if rpp:
         actor = RPPActor(sym, var(cfg["actor_equiv_wd"]), var(cfg["actor_basic_wd"]), num_layers=len(hidden),
-                         small_init=cfg["small_init"], bilinear_rank=rank)
+                         small_init=cfg["small_init"], bilinear_rank=rank, init=cfg["rpp_init"])
     else:
         actor = MLPActor(obs_dim, action_dim, hidden, small_init=cfg["small_init"])
     if cfg["model"] == "rpp_policy_critic":
         critic = RPPTwinQ(sym, var(cfg["critic_equiv_wd"]), var(cfg["critic_basic_wd"]), num_layers=len(hidden),
-                          bilinear_rank=rank)
+                          bilinear_rank=rank, init=cfg["rpp_init"])
     else:
         critic = MLPTwinQ(obs_dim, action_dim, hidden)
     betas = {"auto": (0.5, 0.999) if rpp else (0.9, 0.999), "gan": (0.5, 0.999), "default": (0.9, 0.999)}
@@ -274,6 +276,10 @@ EXPERIMENT = Experiment(
                                                    "or dense (the weight entries, as the original's Adam on the "
                                                    "full matrices it projects: rpp.optim.ProjectedAdam)",
                             choices=("coefficients", "dense"), since="0.6"),
+        "rpp_init": Param("str", "ours", "how the RPP networks' linear layers start: ours (orthogonal, projected; "
+                          "zero free bias) or original (rpp/flax.py's lecun-normal with the output size as fan-in, "
+                          "zero equivariant bias: an RPP critic's Q starts ~6x wider on Hopper)",
+                          choices=("ours", "original"), since="0.7"),
         "small_init": Param("bool", True, "start the actor's output layer 100x smaller"),
         "buffer_size": Param("int", None, "replay capacity (default: total_steps)"),
         "eval_every": Param("int", 10_000, "steps between evaluations", min=1),

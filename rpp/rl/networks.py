@@ -6,6 +6,8 @@ As the original code (RL/jax_rl/networks/: policies.py, critic_net.py, rpp_emlp_
   :class:`rpp.nn.RPPEMLP` with ``num_layers=2``); the actor's head maps to ``action_rep + action_std_rep``
   (two heads in one linear map) and starts 100x smaller, free path included.
 - std = clip(softplus(raw), e^-10, e^2) (the code's parameterisation, not exp of a clamped log-std).
+- ``init="original"`` starts the RPP networks' linear layers as ``rpp/flax.py``'s ``MixedLinear`` does
+  (:func:`original_init_`); the default keeps :class:`rpp.nn.RPPLinear`'s own initialisation.
 - RPP networks see ``sym.features(obs)`` and act in the rep's action layout (mapped back to the env's
   order); MLP networks see the raw observation.
 """
@@ -20,6 +22,7 @@ from torch import nn
 
 LOG_STD_MIN, LOG_STD_MAX = -10.0, 2.0
 SMALL_INIT = 0.01
+INITS = ("ours", "original")
 
 
 def std_from_raw(raw: torch.Tensor) -> torch.Tensor:
@@ -120,6 +123,47 @@ class MLPTwinQ(nn.Module):
         return 0.0
 
 
+def _lecun_normal_(t: torch.Tensor, fan_in: int, scale: float = 1.0) -> torch.Tensor:
+    """flax's ``lecun_normal``: a normal truncated at two standard deviations, rescaled to variance
+    ``scale^2 / fan_in``."""
+    std = scale / math.sqrt(fan_in) / 0.87962566103423978  # the truncated normal's std is 0.8796 x its sigma
+    return nn.init.trunc_normal_(t, std=std, a=-2 * std, b=2 * std)
+
+
+@torch.no_grad()
+def original_init_(net: nn.Module, head_fan: int | None = None) -> nn.Module:
+    """Re-initialise the :class:`rpp.nn.RPPLinear` layers of ``net`` as the original's flax
+    ``MixedLinear`` (``rpp/flax.py``, the version its RL code imports).
+
+    There, with ``w`` stored as ``(out, in)``, flax's ``lecun_normal`` reads ``out`` as the fan-in:
+    the equivariant weight is ``P w`` with ``w`` of variance ``1 / out``, the free weight ``1e-3`` times
+    such a draw, the equivariant bias zero and the free bias ``1e-3`` times a draw of variance
+    ``1 / out`` (its ``(out, 1)`` shape). The output layer of a critic (``out = 1``) thus starts with
+    entries of variance 1 before projection, where :class:`rpp.nn.RPPLinear`'s orthogonal rows have
+    norm 1. Bilinear layers and the gated nonlinearities' free weights are left as they are (the
+    latter already start at ``1e-3`` as there).
+
+    Args:
+        net: a module holding RPP linear layers (e.g. :class:`rpp.nn.RPPEMLP`).
+        head_fan: the fan-in of the last RPP linear layer, where it stands for several flax heads
+            (the actor's mean and std heads are one layer here, two of ``|A|`` outputs there).
+    """
+    from rpp.nn import RPPLinear
+    from rpp.nn.priors import RPP_INIT_SCALE
+
+    layers = [m for m in net.modules() if isinstance(m, RPPLinear)]
+    for i, m in enumerate(layers):
+        fan = head_fan if head_fan is not None and i == len(layers) - 1 else m.out_features
+        if m.weight_coeff.numel():
+            m.weight_coeff.copy_(m.weight_basis.project_flat(_lecun_normal_(torch.empty_like(m.weight_basic), fan)))
+        _lecun_normal_(m.weight_basic, fan, RPP_INIT_SCALE)
+        if m.bias_coeff is not None:
+            m.bias_coeff.zero_()
+        if m.bias_basic is not None:
+            _lecun_normal_(m.bias_basic, fan, RPP_INIT_SCALE)
+    return net
+
+
 class RPPActor(nn.Module):
     """Tanh-Gaussian policy whose network is an RPP-EMLP from the env's state rep to its action reps.
 
@@ -128,10 +172,13 @@ class RPPActor(nn.Module):
         equiv_prior_var, basic_prior_var: the priors of the equivariant and free paths (the penalty is
             added to the actor loss unscaled: the original's ``wd * |w|^2`` has ``var = 1 / (2 wd)``).
         num_layers: hidden RPP-EMLP blocks (the original: 2, one per ``hidden_dims`` entry).
+        small_init: start the output layer 100x smaller (the original's default).
+        init: ``ours`` (:class:`rpp.nn.RPPLinear`'s) or ``original`` (:func:`original_init_`).
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
-                 num_layers: int = 2, small_init: bool = True, bilinear_rank: int | None = 1) -> None:
+                 num_layers: int = 2, small_init: bool = True, bilinear_rank: int | None = 1,
+                 init: str = "ours") -> None:
         super().__init__()
         from rpp.nn import RPPEMLP
 
@@ -140,6 +187,8 @@ class RPPActor(nn.Module):
         self.net = RPPEMLP(sym.state_rep, sym.action_rep + sym.action_std_rep, sym.group, ch=sym.middle_rep,
                            num_layers=num_layers, equiv_prior_var=equiv_prior_var, basic_prior_var=basic_prior_var,
                            bilinear_rank=bilinear_rank)
+        if _check_init(init) == "original":
+            original_init_(self.net, head_fan=self.action_dim)  # two heads of |A| outputs there
         if small_init:
             _scale_head(self.net, SMALL_INIT)
 
@@ -164,13 +213,17 @@ class RPPTwinQ(nn.Module):
     """Two independent RPP-EMLP Q networks from ``state_rep + action_rep`` to a scalar, evaluated
     together (:func:`rpp.nn.stacked.stacked_forward`: one batched op per layer for both).
 
+    Args:
+        sym, equiv_prior_var, basic_prior_var, num_layers, bilinear_rank, init: as :class:`RPPActor`
+            (no smaller output layer: the original's critics start theirs at full scale).
+
     Shape:
         - Input: ``obs (B, obs_dim)``, ``action (B, action_dim)``
         - Output: ``(2, B)``
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
-                 num_layers: int = 2, bilinear_rank: int | None = 1) -> None:
+                 num_layers: int = 2, bilinear_rank: int | None = 1, init: str = "ours") -> None:
         super().__init__()
         from rpp.nn import RPPEMLP
         from rpp.reps import Scalar
@@ -180,6 +233,9 @@ class RPPTwinQ(nn.Module):
                                        num_layers=num_layers, equiv_prior_var=equiv_prior_var,
                                        basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank)
                                for _ in range(2))
+        if _check_init(init) == "original":
+            for q in self.q:
+                original_init_(q)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         from rpp.nn import stacked_forward
@@ -189,6 +245,12 @@ class RPPTwinQ(nn.Module):
 
     def prior_penalty(self) -> torch.Tensor | float:
         return sum(q.prior_penalty() for q in self.q)
+
+
+def _check_init(init: str) -> str:
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    return init
 
 
 @torch.no_grad()
