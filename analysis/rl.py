@@ -32,6 +32,33 @@ from .frames import markdown, spread
 MODELS = ["mlp", "rpp_policy", "rpp_policy_critic"]
 LABELS = {"mlp": "MLP", "rpp_policy": "RPP policy", "rpp_policy_critic": "RPP policy + critic"}
 COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab:orange"}
+# RPP runs with the original's optimiser or initialisation: (parameter, its default, tag, label); such a
+# run's model is e.g. "rpp_policy+dense", labelled "RPP policy (dense Adam)", never pooled with the default
+VARIANTS = [("equiv_adam", "coefficients", "dense", "dense Adam"), ("rpp_init", "ours", "orig_init", "original init")]
+_VARIANT_COLORS = ["tab:green", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+
+
+def label(model: str) -> str:
+    """The display name of a model key: ``rpp_policy+dense+orig_init`` -> ``RPP policy (dense Adam, original init)``."""
+    base, *tags = model.split("+")
+    names = {tag: text for _, _, tag, text in VARIANTS}
+    return LABELS.get(base, base) + (f" ({', '.join(names.get(t, t) for t in tags)})" if tags else "")
+
+
+def color(model: str, models: list[str]) -> str:
+    """The line colour of ``model``: the base models' own, then one per variant in ``models``' order."""
+    if model in COLORS:
+        return COLORS[model]
+    variants = [m for m in models if m not in COLORS]
+    return _VARIANT_COLORS[variants.index(model) % len(_VARIANT_COLORS)]
+
+
+def model_order(models) -> list[str]:
+    """``models`` sorted: the base models in :data:`MODELS` order, each followed by its variants."""
+    def key(m):
+        base, *tags = m.split("+")
+        return (MODELS.index(base) if base in MODELS else len(MODELS), len(tags), m)
+    return sorted(set(models), key=key)
 
 
 def sac_jobs(db: str | None, grids: list[str] | None = None) -> pd.DataFrame:
@@ -42,8 +69,9 @@ def sac_jobs(db: str | None, grids: list[str] | None = None) -> pd.DataFrame:
 
 def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` with its own ``env`` label for the jobs whose MLPs saw less than the original's did
-    (``mlp_inputs: state`` on Humanoid) and for those with full bilinear layers (``bilinear_rank: 0``), so
-    that tables and figures never pool them with the others."""
+    (``mlp_inputs: state`` on Humanoid) and for those with full bilinear layers (``bilinear_rank: 0``), and
+    its own ``model`` key for RPP runs with a :data:`VARIANTS` option, so that tables and figures never
+    pool them with the others."""
     if df.empty or "env" not in df:
         return df
     from rpp.rl import symmetries
@@ -56,9 +84,16 @@ def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     sizes = {e: s.obs_dim for e in symmetries.ENVS if (s := symmetries.get(e)).original_obs_dim != s.obs_dim}
     short = df.env.isin(list(sizes)) & (column("mlp_inputs", "state") != "original")
     full = column("bilinear_rank", 1) == 0
-    if not (short.any() or full.any()):
+    tags = pd.Series("", index=df.index, dtype=object)
+    if "model" in df:
+        for name, default, tag, _ in VARIANTS:
+            on = (column(name, default) != default) & (df.model != "mlp")
+            tags[on] = tags[on] + "+" + tag
+    if not (short.any() or full.any() or (tags != "").any()):
         return df
     df = df.copy()
+    if (tags != "").any():
+        df["model"] = df.model.astype(object) + tags
     df.loc[short, "env"] = df.loc[short, "env"].map(lambda e: f"{e} (MLPs on the {sizes[e]}-entry state)")
     df.loc[full, "env"] = df.loc[full, "env"] + " (full bilinear layers)"
     return df
@@ -70,12 +105,12 @@ def table4(jobs: pd.DataFrame) -> pd.DataFrame:
     for (env, model), d in jobs.groupby(["env", "model"], sort=False):
         c = d.iloc[0]
         betas = c.adam_betas if c.adam_betas != "auto" else ("(0.5, 0.999)" if model != "mlp" else "(0.9, 0.999)")
-        rows.append({"env": env, "model": LABELS.get(model, model), "variant": c.variant, "tau": f"{c.tau:g}",
+        rows.append({"env": env, "model": label(model), "_key": model, "variant": c.variant, "tau": f"{c.tau:g}",
                      "lr": f"{c.lr:g}", "batch": int(c.batch_size), "Adam betas": betas,
                      "actor wd (equiv, basic)": f"{c.actor_equiv_wd:g}, {c.actor_basic_wd:g}",
                      "critic wd (equiv, basic)": f"{c.critic_equiv_wd:g}, {c.critic_basic_wd:g}",
                      "steps": int(c.total_steps), "seeds": int(d.seed.nunique())})
-    return _order(pd.DataFrame(rows), "model", by_label=True)
+    return _order(pd.DataFrame(rows))
 
 
 def final_returns(jobs: pd.DataFrame) -> pd.DataFrame:
@@ -83,11 +118,11 @@ def final_returns(jobs: pd.DataFrame) -> pd.DataFrame:
     done = jobs[jobs.status == "done"]
     rows = []
     for (env, model), d in done.groupby(["env", "model"], sort=False):
-        rows.append({"env": env, "model": LABELS.get(model, model),
+        rows.append({"env": env, "model": label(model), "_key": model,
                      "final return": spread(d["summary.final_return"], 4),
                      "best return": spread(d["summary.best_return"], 4),
                      "seeds": int(d.seed.nunique()), "steps": int(d["summary.steps"].max())})
-    return _order(pd.DataFrame(rows), "model", by_label=True)
+    return _order(pd.DataFrame(rows))
 
 
 def compute_cost(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
@@ -105,20 +140,21 @@ def compute_cost(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
         prov = d.provenance.map(lambda p: p or {})
         cpus = sorted({f"{str(p.get('cpu', '?')).replace('(R)', '')}, {p.get('threads', '?')} "
                        f"thread{'s' if p.get('threads') != 1 else ''}" for p in prov})
-        rows.append({"env": env, "model": LABELS.get(model, model), "CPU": " / ".join(cpus),
+        rows.append({"env": env, "model": label(model), "_key": model, "CPU": " / ".join(cpus),
                      "env steps/s learning": spread(r, 3),
                      "training h per run": spread(d["summary.train_wall_s"] / 3600, 2),
                      "steps per run": int(d["summary.steps"].max()),
                      "h per 1M steps": spread(1e6 / r / 3600, 2), "seeds": int(d.seed.nunique())})
-    return _order(pd.DataFrame(rows), "model", by_label=True)
+    return _order(pd.DataFrame(rows))
 
 
-def _order(df: pd.DataFrame, col: str, by_label: bool = False) -> pd.DataFrame:
+def _order(df: pd.DataFrame) -> pd.DataFrame:
+    """Rows by env, then model (:func:`model_order`); drops the rows' ``_key`` (their model key)."""
     if df.empty:
         return df
-    names = [LABELS[m] for m in MODELS] if by_label else MODELS
-    rank = {n: i for i, n in enumerate(names)}
-    return df.sort_values(["env", col], key=lambda s: s.map(rank) if s.name == col else s).reset_index(drop=True)
+    rank = {m: i for i, m in enumerate(model_order(df._key))}
+    return df.assign(_rank=df._key.map(rank)).sort_values(["env", "_rank"]).drop(
+        columns=["_key", "_rank"]).reset_index(drop=True)
 
 
 def eval_curves(metrics: pd.DataFrame, running_max: bool) -> pd.DataFrame:
@@ -134,24 +170,25 @@ def eval_curves(metrics: pd.DataFrame, running_max: bool) -> pd.DataFrame:
 
 
 def plot_returns(curves: pd.DataFrame, models: list[str], title: str, ylabel: str):
-    """One panel per env, one line per model with a band of ± one std over seeds."""
+    """One panel per env, one line per model with a band of ± one std over seeds (``models``: the base
+    models drawn, each with its :data:`VARIANTS` runs)."""
     envs = sorted(curves.env.unique())
     cols = min(3, max(1, len(envs)))
     rows = int(np.ceil(len(envs) / cols)) or 1
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    present = model_order(m for m in curves.model.unique() if m.split("+")[0] in models)
     for ax, env in zip(axes.flat, envs):
-        for model in models:
+        for model in present:
             c = curves[(curves.env == env) & (curves.model == model)]
             if c.empty:
                 continue
             n = int(c.n.max())
-            label = f"{LABELS[model]} (mean ± std, {n} seed{'s' if n > 1 else ''})" if n > 1 else \
-                f"{LABELS[model]} (1 seed)"
-            ax.plot(c.steps, c["mean"], color=COLORS[model], label=label, marker="o" if len(c) < 12 else None,
-                    ms=3)
+            text = f"{label(model)} (mean ± std, {n} seeds)" if n > 1 else f"{label(model)} (1 seed)"
+            ax.plot(c.steps, c["mean"], color=color(model, present), label=text,
+                    marker="o" if len(c) < 12 else None, ms=3)
             if n > 1:
                 ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
-                                color=COLORS[model], alpha=0.2, lw=0)
+                                color=color(model, present), alpha=0.2, lw=0)
         lo, hi = ax.get_ylim()  # returns from 0: a flat curve (Ant standing still) must not look like a gap
         ax.set_ylim(min(lo, 0.0), max(hi, 0.0))
         ax.set_title(env)

@@ -143,3 +143,32 @@ def test_runs_with_other_inputs_or_layers_are_never_pooled():
     assert table.loc["Humanoid-v5", "final return"] == "10" and table.loc["Hopper-v5", "seeds"] == 2
     assert table.loc["Humanoid-v5 (MLPs on the 45-entry state)", "seeds"] == 2
     assert label_inputs(jobs.drop(columns=["mlp_inputs", "bilinear_rank"])).env.iloc[0].endswith("45-entry state)")
+
+
+def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
+    """equiv_adam: dense and rpp_init: original give RPP runs their own model key and label (ordered after
+    the model they vary, the MLP never tagged), so they are never pooled with the default runs; jobs
+    queued before the options existed (no key) are the defaults."""
+    import numpy as np
+    import pandas as pd
+
+    from analysis.rl import color, final_returns, label_inputs, model_order
+
+    jobs = pd.DataFrame({
+        "env": ["Hopper-v5"] * 6, "seed": [0, 0, 1, 0, 0, 0], "status": ["done"] * 6,
+        "model": ["rpp_policy_critic", "rpp_policy", "rpp_policy", "rpp_policy", "mlp", "rpp_policy"],
+        "equiv_adam": ["dense", "coefficients", "dense", "dense", "dense", np.nan],
+        "rpp_init": ["ours", np.nan, np.nan, "original", "original", "ours"],
+        "summary.final_return": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "summary.best_return": [1.0] * 6,
+        "summary.steps": [100] * 6})
+    labelled = label_inputs(jobs)
+    assert labelled.model.tolist() == ["rpp_policy_critic+dense", "rpp_policy", "rpp_policy+dense",
+                                       "rpp_policy+dense+orig_init", "mlp", "rpp_policy"]
+    table = final_returns(labelled)
+    assert table.model.tolist() == ["MLP", "RPP policy", "RPP policy (dense Adam)",
+                                    "RPP policy (dense Adam, original init)", "RPP policy + critic (dense Adam)"]
+    assert table.set_index("model").loc["RPP policy", "seeds"] == 1  # seed 0 twice: 2 and 6 pooled
+    assert table.set_index("model").loc["RPP policy", "final return"].startswith("4 ±")
+    models = model_order(labelled.model)
+    assert len({color(m, models) for m in models}) == len(models)
+    assert label_inputs(jobs.drop(columns=["equiv_adam", "rpp_init"])).model.tolist() == jobs.model.tolist()
