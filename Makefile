@@ -23,7 +23,7 @@ demo: $(STAMP)
 	@cat figures/quickstart/summary.md
 
 test: $(STAMP)
-	$(PY) -m pytest -q --durations=20
+	$(PY) -m pytest -q --durations=20 -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(PY) bench/queue.py
