@@ -8,6 +8,12 @@ Reads every job of the ``mujoco_sac`` experiment in the given grids and writes:
   rl_figure5.png/.pdf     per env: evaluation return vs env steps, MLP vs RPP policy (Figure 5)
   rl_compute.md           per env and model: the CPU, env steps/s while learning, training hours per run
                           and per 1M steps (to size a grid)
+  rl_equivariance.png/.pdf (where the runs logged it: those queued before it existed did not)
+                          per env: the policy's mean-action equivariance error on the evaluation episodes'
+                          states (rpp.rl.networks.policy_equivariance_error) vs env steps, every model
+  rl_free_fraction.png/.pdf
+                          per env: the free path's share of the RPP networks' weight norm vs env steps
+                          (how far actor and critic drift from equivariance), mean ± std over seeds
 
 Examples:
   python -m analysis.rl --out figures/rl
@@ -157,9 +163,10 @@ def _order(df: pd.DataFrame) -> pd.DataFrame:
         columns=["_key", "_rank"]).reset_index(drop=True)
 
 
-def eval_curves(metrics: pd.DataFrame, running_max: bool) -> pd.DataFrame:
-    """env, model, step (env steps) -> mean, std and n over seeds of the eval return (or its running max)."""
-    m = metrics[metrics.key == "eval_return"].sort_values(["job_id", "step"]).copy()
+def eval_curves(metrics: pd.DataFrame, running_max: bool, key: str = "eval_return") -> pd.DataFrame:
+    """env, model, step (env steps) -> mean, std and n over seeds of the eval return (or its running max,
+    or another per-evaluation ``key``)."""
+    m = metrics[metrics.key == key].sort_values(["job_id", "step"]).copy()
     if m.empty:
         return pd.DataFrame(columns=["env", "model", "steps", "mean", "std", "n"])
     if running_max:
@@ -167,6 +174,54 @@ def eval_curves(metrics: pd.DataFrame, running_max: bool) -> pd.DataFrame:
     m["steps"] = m.step + 1
     g = m.groupby(["env", "model", "steps"]).value
     return g.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+
+
+FREE_KEYS = {"actor_free_fraction": ("actor", "-"), "critic_free_fraction": ("critic", "--")}
+
+
+def free_fraction_curves(metrics: pd.DataFrame) -> pd.DataFrame:
+    """env, model, part (actor | critic), steps -> mean, std and n over seeds of the free path's share
+    ``|B| / (|A| + |B|)`` of the RPP networks' weights."""
+    m = metrics[metrics.key.isin(list(FREE_KEYS))].copy()
+    if m.empty:
+        return pd.DataFrame(columns=["env", "model", "part", "steps", "mean", "std", "n"])
+    m["part"] = m.key.map(lambda k: FREE_KEYS[k][0])
+    m["steps"] = m.step + 1
+    g = m.groupby(["env", "model", "part", "steps"]).value
+    return g.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+
+
+def plot_free_fraction(curves: pd.DataFrame):
+    """One panel per env: each RPP model's actor (solid) and critic (dashed) free share, ± one std."""
+    envs = sorted(curves.env.unique()) or ["(no RPP runs)"]
+    cols = min(3, len(envs))
+    rows = int(np.ceil(len(envs) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    present = model_order(curves.model.unique())
+    for ax, env in zip(axes.flat, envs):
+        for model in present:
+            for part, style in FREE_KEYS.values():
+                c = curves[(curves.env == env) & (curves.model == model) & (curves.part == part)]
+                if c.empty:
+                    continue
+                n = int(c.n.max())
+                ax.plot(c.steps, c["mean"], style, color=color(model, present),
+                        label=f"{label(model)}: {part} ({n} seed{'s' if n > 1 else ''})")
+                if n > 1:
+                    ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
+                                    color=color(model, present), alpha=0.15, lw=0)
+        ax.set_ylim(0, 1)
+        ax.set_title(env)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("free path's share |B| / (|A| + |B|)")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="x-small")
+    for ax in list(axes.flat)[len(envs):]:
+        ax.set_visible(False)
+    fig.suptitle("SAC on MuJoCo: how far the RPP networks drift from equivariance")
+    return fig
 
 
 def plot_returns(curves: pd.DataFrame, models: list[str], title: str, ylabel: str):
@@ -218,7 +273,8 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
         written.append(out / f"{name}.md")
     (out / "rl_final_returns.csv").write_text(final_returns_numeric(jobs).to_csv(index=False))
     written.append(out / "rl_final_returns.csv")
-    metrics = label_inputs(results.metrics(db, list(jobs.grid.unique()), keys=["eval_return", "steps_per_s"]))
+    metrics = label_inputs(results.metrics(db, list(jobs.grid.unique()),
+                                           keys=["eval_return", "eval_equiv_err", "steps_per_s", *FREE_KEYS]))
     metrics = metrics[metrics.job_id.isin(done.job_id)]  # curves of finished runs only: no partial seeds
     (out / "rl_compute.md").write_text(markdown(compute_cost(done, metrics)))
     written.append(out / "rl_compute.md")
@@ -227,9 +283,15 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
                        "best average return so far"),
         "rl_figure5": (eval_curves(metrics, False), ["mlp", "rpp_policy"], "SAC on MuJoCo: MLP vs RPP (Figure 5)",
                        "average return (deterministic)"),
+        "rl_equivariance": (eval_curves(metrics, False, "eval_equiv_err"), MODELS,
+                            "SAC on MuJoCo: how equivariant the policies are, on the evaluation states",
+                            "rel. equivariance error of the mean action"),
     }
     for name, (curves, models, title, ylabel) in figures.items():
+        if curves.empty and name == "rl_equivariance":  # runs queued before the metric existed have none
+            continue
         written += save_figure(plot_returns(curves, models, title, ylabel), out / name)
+    written += save_figure(plot_free_fraction(free_fraction_curves(metrics)), out / "rl_free_fraction")
     print(f"{len(jobs)} mujoco_sac jobs ({', '.join(sorted(jobs.grid.unique()))}); "
           f"wrote {len(written)} files to {out}/")
     return written

@@ -40,6 +40,9 @@ def test_smoke_grid_runs_every_model(sac_db):
             "steps_per_s", "actor_free_fraction", "critic_free_fraction"} <= keys
     free = m[(m.key == "actor_free_fraction")].value
     assert ((free > 0) & (free < 0.5)).all()  # the free path exists, and stays small early on
+    err = m[m.key == "eval_equiv_err"]
+    assert sorted(err.groupby("model").size().items()) == [("mlp", 4), ("rpp_policy", 2), ("rpp_policy_critic", 2)]
+    assert ((err.value >= 0) & (err.value < 1)).all()  # rel_err is at most 1
     assert (jobs["summary.steps"] == 1500).all()
 
 
@@ -64,7 +67,7 @@ def test_rl_cli_writes_tables_and_figures(sac_db):
     rates = [float(c[3].split()[0]) for c in cells]  # each job's rate while learning: measured, positive
     hours = [float(c[6].split()[0]) for c in cells]
     assert all(r > 0 for r in rates) and all(abs(h - 1e6 / r / 3600) / h < 0.05 for r, h in zip(rates[1:], hours[1:]))
-    for name in ("rl_figure6.png", "rl_figure5.png"):
+    for name in ("rl_figure6.png", "rl_figure5.png", "rl_free_fraction.png", "rl_equivariance.png"):
         assert (tmp / "figs" / name).read_bytes()[:4] == b"\x89PNG"
     assert (tmp / "figs" / "rl_figure6.pdf").read_bytes()[:4] == b"%PDF"
 
@@ -172,3 +175,22 @@ def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
     models = model_order(labelled.model)
     assert len({color(m, models) for m in models}) == len(models)
     assert label_inputs(jobs.drop(columns=["equiv_adam", "rpp_init"])).model.tolist() == jobs.model.tolist()
+
+
+def test_free_fraction_curves_average_each_part_over_seeds():
+    """rl_free_fraction's curves: per env, model and part (actor, critic), the mean, std and count of the
+    logged free share over seeds at each step (steps counted from 1); other keys are ignored."""
+    import pandas as pd
+
+    from analysis.rl import free_fraction_curves
+
+    m = pd.DataFrame({
+        "env": ["Hopper-v5"] * 6, "model": ["rpp_policy_critic"] * 4 + ["rpp_policy"] * 2,
+        "job_id": [1, 2, 1, 2, 3, 3], "step": [999] * 6,
+        "key": ["actor_free_fraction"] * 2 + ["critic_free_fraction"] * 2 + ["actor_free_fraction", "eval_return"],
+        "value": [0.2, 0.4, 0.1, 0.1, 0.5, 900.0]})
+    c = free_fraction_curves(m).set_index(["model", "part"])
+    assert len(c) == 3 and set(c.steps) == {1000}
+    assert abs(c.loc[("rpp_policy_critic", "actor"), "mean"] - 0.3) < 1e-12
+    assert c.loc[("rpp_policy_critic", "actor"), "n"] == 2 and c.loc[("rpp_policy_critic", "critic"), "std"] == 0
+    assert c.loc[("rpp_policy", "actor"), "mean"] == 0.5 and c.loc[("rpp_policy", "actor"), "n"] == 1

@@ -328,6 +328,33 @@ def test_original_init_draws_the_flax_layers_variances():
         get("mujoco_sac").validate({"env": "Hopper-v5", "rpp_init": "flax"})
 
 
+@pytest.mark.parametrize("env_id", ["Walker2d-v5", "Humanoid-v5"])
+def test_policy_equivariance_error_is_zero_only_for_an_equivariant_policy(env_id):
+    """policy_equivariance_error: ~0 (float32 rounding) for an RPP actor with its free path off, clearly
+    not for one with a free path of the equivariant path's size or for an MLP actor; NaN for an MLP fed
+    Humanoid's 270-entry observation (the reps cover 45 of them)."""
+    from rpp.rl.networks import policy_equivariance_error, rel_err
+
+    assert rel_err(torch.ones(3), torch.ones(3)) == 0.0 and rel_err(torch.ones(3), -torch.ones(3)) == 1.0
+    sym = symmetries.get(env_id)
+    obs = np.random.default_rng(0).normal(size=(64, sym.obs_dim))
+    cfg = get("mujoco_sac").validate({"env": env_id, "model": "rpp_policy", "small_init": False})
+    torch.manual_seed(0)
+    agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    agent.actor.net.zero_free_()
+    assert policy_equivariance_error(agent.actor, sym, obs) < 1e-5
+    with torch.no_grad():
+        for m in agent.actor.modules():
+            if hasattr(m, "weight_basic") and m.weight_basic.dim() == 2:
+                m.weight_basic.normal_(0, 1 / math.sqrt(m.in_features))
+    assert policy_equivariance_error(agent.actor, sym, obs) > 0.05
+    mlp = MLPActor(sym.obs_dim, sym.action_dim, small_init=False)
+    assert policy_equivariance_error(mlp, sym, obs) > 0.05
+    if sym.original_obs_dim != sym.obs_dim:
+        wide = MLPActor(sym.original_obs_dim, sym.action_dim)
+        assert math.isnan(policy_equivariance_error(wide, sym, np.zeros((4, sym.original_obs_dim))))
+
+
 def test_original_init_keeps_the_equivariant_path_equivariant():
     """With the original's initialisation and the free path zeroed, the RPP actor is still equivariant
     (Walker2d's leg swap: the head's two flax heads are one map here)."""

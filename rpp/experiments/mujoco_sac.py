@@ -17,6 +17,10 @@ over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this diffe
   original`` starts them as the original's flax layers (:func:`rpp.rl.networks.original_init_`).
 ``compile: true`` runs the RPP networks' updates through ``torch.compile`` (the original's were jax-jitted).
 
+Each evaluation logs the mean return and length and ``eval_equiv_err``, how far the policy's mean action
+is from equivariant on the evaluation states (:func:`rpp.rl.networks.policy_equivariance_error`; the
+original logged it every eighth evaluation); training rows add the free paths' weight-norm shares.
+
 Checkpoints (every ``checkpoint_every`` steps): networks, targets, optimisers, temperature, the replay
 buffer (one float32 ``.npz``), both envs' simulator states and random streams, and the loop's
 counters, so that a resumed run continues exactly where the checkpoint was taken.
@@ -89,8 +93,10 @@ def acting(cfg: dict):
     return torch.compiler.set_stance("force_eager") if cfg["compile"] else contextlib.nullcontext()
 
 
-def evaluate(agent, env, episodes: int, seed: int, device) -> tuple[list[float], list[int]]:
-    """Returns and lengths of ``episodes`` deterministic episodes, the first reset seeded with ``seed``."""
+def evaluate(agent, env, episodes: int, seed: int, device,
+             visited: list | None = None) -> tuple[list[float], list[int]]:
+    """Returns and lengths of ``episodes`` deterministic episodes, the first reset seeded with ``seed``;
+    the observations acted on are appended to ``visited`` if given."""
     import numpy as np
     import torch
 
@@ -101,19 +107,21 @@ def evaluate(agent, env, episodes: int, seed: int, device) -> tuple[list[float],
     obs, _ = env.reset(seed=seed)
     with torch.no_grad(), frozen_weights():  # no update during evaluation: assemble the weights once
         for _ in range(episodes):
-            ret, n = _episode(agent, env, obs, device, to_env_action)
+            ret, n = _episode(agent, env, obs, device, to_env_action, visited)
             returns.append(ret)
             lengths.append(n)
             obs, _ = env.reset()
     return returns, lengths
 
 
-def _episode(agent, env, obs, device, to_env_action) -> tuple[float, int]:
+def _episode(agent, env, obs, device, to_env_action, visited=None) -> tuple[float, int]:
     import numpy as np
     import torch
 
     done, ret, n = False, 0.0, 0
     while not done:
+        if visited is not None:
+            visited.append(obs)
         a = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)[None], deterministic=True)
         obs, r, term, trunc, _ = env.step(to_env_action(env, a[0].cpu().numpy().astype(np.float64)))
         ret, n, done = ret + float(r), n + 1, term or trunc
@@ -126,7 +134,7 @@ def run(cfg: dict, log) -> dict:
 
     from rpp.rl import symmetries
     from rpp.rl.envs import get_state, make, set_state, to_env_action
-    from rpp.rl.networks import free_fraction
+    from rpp.rl.networks import free_fraction, policy_equivariance_error
     from rpp.rl.replay import ReplayBuffer
 
     seed, total, start_steps = cfg["seed"], cfg["total_steps"], cfg["start_steps"]
@@ -210,14 +218,17 @@ def run(cfg: dict, log) -> dict:
                 extra["critic_free_fraction"] = free_fraction(agent.critic)
             log.log(step, **{k: float(v) for k, v in info.items()}, alpha=agent.alpha, **rates, **extra)
         if s["step"] % cfg["eval_every"] == 0 or s["step"] == total:
+            visited = []
             with acting(cfg):
                 returns, lengths = evaluate(agent, eval_env, cfg["eval_episodes"], seed + 10_000 + s["evals"],
-                                            device)
+                                            device, visited)
+                equiv_err = policy_equivariance_error(agent.actor, sym, np.stack(visited))
             s["evals"] += 1
             s["last_eval"] = float(np.mean(returns))
             s["best"] = float(max(s["best"], s["last_eval"]))
+            extra = {} if math.isnan(equiv_err) else {"eval_equiv_err": equiv_err}
             log.log(step, eval_return=s["last_eval"], eval_return_std=float(np.std(returns)),
-                    eval_length=float(np.mean(lengths)))
+                    eval_length=float(np.mean(lengths)), **extra)
             t_log = time.perf_counter()  # evaluation time is not counted in steps/s
         if cfg["checkpoint_every"] and s["step"] % cfg["checkpoint_every"] == 0 and s["step"] < total:
             checkpoint()

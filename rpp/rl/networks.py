@@ -271,3 +271,36 @@ def free_fraction(module: nn.Module) -> float:
             eq += float(m.equivariant_weight().detach().norm())
             free += float(m.weight_basic.detach().norm())
     return free_share(free, eq)
+
+
+def rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
+    """``rms(a - b) / (rms(a) + rms(b))``, the original's ``rel_err`` (RL/jax_rl/evaluation.py)."""
+    rms = lambda t: float(t.double().pow(2).mean().sqrt())  # noqa: E731
+    den = rms(a) + rms(b)
+    return rms(a - b) / den if den > 0 else 0.0
+
+
+@torch.no_grad()
+def policy_equivariance_error(actor: nn.Module, sym: Any, obs) -> float:
+    """How far ``actor``'s mean action (before the tanh) is from equivariant on the raw observations
+    ``obs`` (N, obs_dim): the mean over the group elements ``g`` of :meth:`sym.check_elements
+    <rpp.rl.symmetries.EnvSymmetry.check_elements>` (every discrete generator; three rotations for a Lie
+    group) of :func:`rel_err` between ``mean(T_g s)`` and ``A_g mean(s)``. 0 for an equivariant policy.
+    The original logged the same quantity, with one random group element per state (for Z2 half of them
+    the identity, which halves it), every eighth evaluation; NaN where the actor's input cannot be moved
+    (an MLP on Humanoid's 270-entry observation, of which the reps cover 45)."""
+    import numpy as np
+
+    obs = np.asarray(obs, dtype=np.float64)
+    p = next(actor.parameters())
+    if isinstance(actor, MLPActor) and obs.shape[-1] != sym.obs_dim:
+        return math.nan
+
+    def mean(x):
+        return actor(torch.as_tensor(x, dtype=p.dtype, device=p.device))[0].double().cpu()
+
+    m0 = mean(obs)
+    errs = [rel_err(mean(sym.transform_obs(obs, g)), torch.as_tensor(sym.transform_actions(m0.numpy(), g)))
+            for _, g in sym.check_elements()]
+    return float(np.mean(errs))
+
