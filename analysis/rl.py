@@ -8,6 +8,7 @@ Reads every job of the ``mujoco_sac`` experiment in the given grids and writes:
   rl_figure5.png/.pdf     per env: evaluation return vs env steps, MLP vs RPP policy (Figure 5)
   rl_compute.md           per env and model: the CPU, env steps/s while learning, training hours per run
                           and per 1M steps (to size a grid)
+  rl_equivariance.md      per env and model: that error at each evaluation, the actor's final free share
   rl_equivariance.png/.pdf (where the runs logged it: those queued before it existed did not)
                           per env: the policy's mean-action equivariance error on the evaluation episodes'
                           states (rpp.rl.networks.policy_equivariance_error) vs env steps, every model
@@ -154,6 +155,29 @@ def compute_cost(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
     return _order(pd.DataFrame(rows))
 
 
+def equivariance_table(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
+    """env x model over finished jobs that logged it: the policy's equivariance error (``eval_equiv_err``,
+    mean ± std over seeds) at each evaluation, the actor's final free-path share and the final return."""
+    done = jobs[jobs.status == "done"]
+    m = metrics[metrics.job_id.isin(done.job_id)]
+    err = m[m.key == "eval_equiv_err"]
+    done = done[done.job_id.isin(err.job_id)]
+    steps = sorted(err.step.unique())
+    rows = []
+    for (env, model), d in done.groupby(["env", "model"], sort=False):
+        e = err[err.job_id.isin(d.job_id)]
+        row = {"env": env, "model": label(model), "_key": model}
+        for st in steps:
+            row[f"equiv. error at {(st + 1) / 1000:g}k steps"] = spread(e[e.step == st].value, 3)
+        free = m[(m.key == "actor_free_fraction") & m.job_id.isin(d.job_id)]
+        last = free[free.step == free.groupby("job_id").step.transform("max")].value
+        row["actor free share, last"] = spread(last, 3) if len(last) else "-"
+        row["final return"] = spread(d["summary.final_return"], 4)
+        row["seeds"] = int(d.seed.nunique())
+        rows.append(row)
+    return _order(pd.DataFrame(rows))
+
+
 def _order(df: pd.DataFrame) -> pd.DataFrame:
     """Rows by env, then model (:func:`model_order`); drops the rows' ``_key`` (their model key)."""
     if df.empty:
@@ -278,6 +302,10 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
     metrics = metrics[metrics.job_id.isin(done.job_id)]  # curves of finished runs only: no partial seeds
     (out / "rl_compute.md").write_text(markdown(compute_cost(done, metrics)))
     written.append(out / "rl_compute.md")
+    equiv = equivariance_table(done, metrics)
+    if not equiv.empty:
+        (out / "rl_equivariance.md").write_text(markdown(equiv))
+        written.append(out / "rl_equivariance.md")
     figures = {
         "rl_figure6": (eval_curves(metrics, True), MODELS, "SAC on MuJoCo: RPP policy and critic (Figure 6)",
                        "best average return so far"),
@@ -323,8 +351,18 @@ def readme_compute(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return compute_cost(jobs[jobs.experiment == "mujoco_sac"], metrics)
 
 
+def readme_equivariance(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    jobs = label_inputs(pd.concat(v for k, v in frames.items() if not k.endswith(".metrics")))
+    metrics = label_inputs(pd.concat(v for k, v in frames.items() if k.endswith(".metrics")))
+    return equivariance_table(jobs[jobs.experiment == "mujoco_sac"], metrics)
+
+
 def _register() -> None:
     from .report import register
+
+    register("mujoco_sac_equivariance", ("mujoco_sac_equivariance",), readme_equivariance,
+             "SAC: how equivariant the MLP and RPP policies become (eval_equiv_err)",
+             metric_keys=("eval_equiv_err", "actor_free_fraction"))
 
     register("mujoco_sac_cpu", ("mujoco_sac_cpu",), readme_final_returns,
              "SAC at CPU scale (Hopper-v5 first, then more envs): final and best evaluation return")

@@ -67,6 +67,12 @@ def test_rl_cli_writes_tables_and_figures(sac_db):
     rates = [float(c[3].split()[0]) for c in cells]  # each job's rate while learning: measured, positive
     hours = [float(c[6].split()[0]) for c in cells]
     assert all(r > 0 for r in rates) and all(abs(h - 1e6 / r / 3600) / h < 0.05 for r, h in zip(rates[1:], hours[1:]))
+    equiv = (tmp / "figs" / "rl_equivariance.md").read_text().splitlines()
+    assert equiv[0].startswith("| env | model | equiv. error at 0.75k steps | equiv. error at 1.5k steps | "
+                               "actor free share, last | final return | seeds |")
+    rows = [r.split(" | ") for r in equiv[2:]]
+    assert [r[1] for r in rows] == ["MLP", "RPP policy", "RPP policy + critic"]
+    assert rows[0][4] == "-" and all(0 < float(r[4].split()[0]) < 0.5 for r in rows[1:])  # MLPs have no free path
     for name in ("rl_figure6.png", "rl_figure5.png", "rl_free_fraction.png", "rl_equivariance.png"):
         assert (tmp / "figs" / name).read_bytes()[:4] == b"\x89PNG"
     assert (tmp / "figs" / "rl_figure6.pdf").read_bytes()[:4] == b"%PDF"
