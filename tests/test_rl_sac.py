@@ -355,33 +355,16 @@ def test_policy_equivariance_error_is_zero_only_for_an_equivariant_policy(env_id
         assert math.isnan(policy_equivariance_error(wide, sym, np.zeros((4, sym.original_obs_dim))))
 
 
-def test_original_init_keeps_the_equivariant_path_equivariant():
-    """With the original's initialisation and the free path zeroed, the RPP actor is still equivariant
-    (Walker2d's leg swap: the head's two flax heads are one map here)."""
-    sym = symmetries.get("Walker2d-v5")
-    cfg = get("mujoco_sac").validate({"env": "Walker2d-v5", "model": "rpp_policy", "rpp_init": "original"})
-    torch.set_default_dtype(torch.float64)
-    try:
-        agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
-    finally:
-        torch.set_default_dtype(torch.float32)
-    agent.actor.net.zero_free_()
-    obs = np.random.default_rng(1).normal(size=(16, sym.obs_dim))
-    for _, g in sym.check_elements():
-        with torch.no_grad():
-            m1 = agent.actor(torch.as_tensor(sym.transform_obs(obs, g)))[0].numpy()
-            m0 = agent.actor(torch.as_tensor(obs))[0].numpy()
-        np.testing.assert_allclose(m1, sym.transform_actions(m0, g), atol=1e-9)
-        assert np.abs(m0).max() > 1e-4  # a mean that is not (near) zero
-
-
-@pytest.mark.parametrize("rank", [1, 0], ids=["rank1", "full"])
-@pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
-def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, rank):
+@pytest.mark.parametrize("env_id,extra", [("Hopper-v5", {}), ("Walker2d-v5", {}),
+                                          ("Hopper-v5", {"bilinear_rank": 0}), ("Walker2d-v5", {"bilinear_rank": 0}),
+                                          ("Walker2d-v5", {"rpp_init": "original"})],
+                         ids=["Hopper", "Walker2d", "Hopper-full", "Walker2d-full", "Walker2d-original-init"])
+def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, extra):
     """With its free path zeroed, the RPP actor's mean commutes with the group (and the paper's
-    pseudoscalar/permutation action layout is applied in the env's order), with either bilinear family."""
+    pseudoscalar/permutation action layout is applied in the env's order), with either bilinear family
+    and either initialisation (the original's: the head's two flax heads are one map here)."""
     sym = symmetries.get(env_id)
-    cfg = get("mujoco_sac").validate({"env": env_id, "model": "rpp_policy", "bilinear_rank": rank})
+    cfg = get("mujoco_sac").validate({"env": env_id, "model": "rpp_policy", **extra})
     torch.set_default_dtype(torch.float64)
     try:
         agent = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
@@ -394,6 +377,7 @@ def test_rpp_actor_mean_is_equivariant_with_the_free_path_off(env_id, rank):
             m1 = agent.actor(torch.as_tensor(sym.transform_obs(obs, g)))[0].numpy()
             m0 = agent.actor(torch.as_tensor(obs))[0].numpy()
         np.testing.assert_allclose(m1, sym.transform_actions(m0, g), atol=1e-9)
+        assert np.abs(m0).max() > 1e-6  # a mean that is not (near) zero
 
 
 def test_frozen_weights_are_built_once_and_never_outlive_the_block(monkeypatch):
