@@ -18,6 +18,10 @@
 # lists them apart; the same command now gives the original's 270-entry MLP inputs, run in a later session:
 # 42 and 51 minutes of training beside another run), then Swimmer's seeds 2-3 of the MLP (24 minutes a job):
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml config.env=Swimmer-v5 'seeds=[2,3]' 'grid.model=[mlp]'
+# Hopper's RPP policy with the original's Adam (moments on dense entries), and with its initialisation too
+# (32-36 and 31 minutes a job beside another run; analysis.rl lists them as models of their own):
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[rpp_policy]' config.equiv_adam=dense
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[rpp_policy]' config.equiv_adam=dense config.rpp_init=original 'seeds=[0]'
 name: mujoco_sac_cpu
 experiment: mujoco_sac
 seeds: 4
