@@ -10,7 +10,8 @@ does the RPP policy's small free path keep it near equivariant under the paper's
 pass/fail test.
 
 Cases: ``mlp``, ``rpp_policy`` and RPP variants ``rpp_policy+dense`` (``equiv_adam: dense``),
-``rpp_policy+orig_init`` (``rpp_init: original``), ``rpp_policy+betas`` (Adam betas (0.9, 0.999)).
+``rpp_policy+orig_init`` (``rpp_init: original``), ``rpp_policy+betas`` (Adam betas (0.9, 0.999)),
+``rpp_policy+full_head`` (``small_init: false``: the output layer not started 100x smaller).
 
 ``--zero-check``: after the first update of ``rpp_policy``, the error with only the head's free path
 zeroed and with every other free path zeroed (which free path makes the policy non-equivariant).
@@ -43,7 +44,8 @@ from rpp.rl.networks import free_fraction, policy_equivariance_error  # noqa: E4
 CASES = {"mlp": ("mlp", {}), "rpp_policy": ("rpp_policy", {}),
          "rpp_policy+dense": ("rpp_policy", {"equiv_adam": "dense"}),
          "rpp_policy+orig_init": ("rpp_policy", {"rpp_init": "original"}),
-         "rpp_policy+betas": ("rpp_policy", {"adam_betas": "default"})}
+         "rpp_policy+betas": ("rpp_policy", {"adam_betas": "default"}),
+         "rpp_policy+full_head": ("rpp_policy", {"small_init": False})}
 
 
 def random_transitions(env_id: str, sym, n: int, seed: int = 0) -> dict[str, torch.Tensor]:
