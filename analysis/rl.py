@@ -39,9 +39,12 @@ from .frames import markdown, spread
 MODELS = ["mlp", "rpp_policy", "rpp_policy_critic"]
 LABELS = {"mlp": "MLP", "rpp_policy": "RPP policy", "rpp_policy_critic": "RPP policy + critic"}
 COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab:orange"}
-# RPP runs with the original's optimiser or initialisation: (parameter, its default, tag, label); such a
-# run's model is e.g. "rpp_policy+dense", labelled "RPP policy (dense Adam)", never pooled with the default
-VARIANTS = [("equiv_adam", "coefficients", "dense", "dense Adam"), ("rpp_init", "ours", "orig_init", "original init")]
+# runs with the original's optimiser or initialisation, or a full-scale actor head: (parameter, its default,
+# tag, label); such a run's model is e.g. "rpp_policy+dense", labelled "RPP policy (dense Adam)", never
+# pooled with the default
+VARIANTS = [("equiv_adam", "coefficients", "dense", "dense Adam"), ("rpp_init", "ours", "orig_init", "original init"),
+            ("small_init", True, "full_head", "full-scale head")]
+RPP_ONLY = {"equiv_adam", "rpp_init"}
 _VARIANT_COLORS = ["tab:green", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
 
 
@@ -77,7 +80,7 @@ def sac_jobs(db: str | None, grids: list[str] | None = None) -> pd.DataFrame:
 def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` with its own ``env`` label for the jobs whose MLPs saw less than the original's did
     (``mlp_inputs: state`` on Humanoid) and for those with full bilinear layers (``bilinear_rank: 0``), and
-    its own ``model`` key for RPP runs with a :data:`VARIANTS` option, so that tables and figures never
+    its own ``model`` key for runs with a :data:`VARIANTS` option, so that tables and figures never
     pool them with the others."""
     if df.empty or "env" not in df:
         return df
@@ -94,7 +97,9 @@ def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     tags = pd.Series("", index=df.index, dtype=object)
     if "model" in df:
         for name, default, tag, _ in VARIANTS:
-            on = (column(name, default) != default) & (df.model != "mlp")
+            on = column(name, default) != default
+            if name in RPP_ONLY:  # options the MLP networks do not read
+                on &= df.model != "mlp"
             tags[on] = tags[on] + "+" + tag
     if not (short.any() or full.any() or (tags != "").any()):
         return df

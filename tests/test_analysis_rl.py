@@ -181,6 +181,10 @@ def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
     models = model_order(labelled.model)
     assert len({color(m, models) for m in models}) == len(models)
     assert label_inputs(jobs.drop(columns=["equiv_adam", "rpp_init"])).model.tolist() == jobs.model.tolist()
+    jobs["small_init"] = [True, True, False, True, False, np.nan]
+    assert label_inputs(jobs).model.tolist()[2] == "rpp_policy+dense+full_head"
+    assert label_inputs(jobs).model.tolist()[4] == "mlp+full_head"  # the MLP's head is started smaller too
+    assert final_returns(label_inputs(jobs)).model.tolist()[2] == "RPP policy (dense Adam, full-scale head)"
 
 
 def test_free_fraction_curves_average_each_part_over_seeds():
