@@ -192,6 +192,11 @@ def _order(df: pd.DataFrame) -> pd.DataFrame:
         columns=["_key", "_rank"]).reset_index(drop=True)
 
 
+def _over_seeds(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """``by`` -> mean, std and n of ``m.value`` (one row per seed and step)."""
+    return m.groupby(by).value.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+
+
 def eval_curves(metrics: pd.DataFrame, running_max: bool, key: str = "eval_return") -> pd.DataFrame:
     """env, model, step (env steps) -> mean, std and n over seeds of the eval return (or its running max,
     or another per-evaluation ``key``)."""
@@ -201,8 +206,7 @@ def eval_curves(metrics: pd.DataFrame, running_max: bool, key: str = "eval_retur
     if running_max:
         m["value"] = m.groupby("job_id").value.cummax()
     m["steps"] = m.step + 1
-    g = m.groupby(["env", "model", "steps"]).value
-    return g.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+    return _over_seeds(m, ["env", "model", "steps"])
 
 
 FREE_KEYS = {"actor_free_fraction": ("actor", "-"), "critic_free_fraction": ("critic", "--")}
@@ -216,39 +220,53 @@ def free_fraction_curves(metrics: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame(columns=["env", "model", "part", "steps", "mean", "std", "n"])
     m["part"] = m.key.map(lambda k: FREE_KEYS[k][0])
     m["steps"] = m.step + 1
-    g = m.groupby(["env", "model", "part", "steps"]).value
-    return g.agg(["mean", "std", "count"]).reset_index().rename(columns={"count": "n"})
+    return _over_seeds(m, ["env", "model", "part", "steps"])
+
+
+def _env_panels(envs: list[str]):
+    """A figure with one panel per env, three to a row; the panels beyond ``envs`` hidden."""
+    cols = min(3, max(1, len(envs)))
+    rows = int(np.ceil(len(envs) / cols)) or 1
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    for ax in list(axes.flat)[len(envs):]:
+        ax.set_visible(False)
+    return fig, list(axes.flat)[:len(envs)]
+
+
+def _band(ax, c: pd.DataFrame, color: str, alpha: float, text: str, *style, **kw) -> None:
+    """``c``'s mean over seeds as a line, with a band of ± one std where there are several seeds."""
+    ax.plot(c.steps, c["mean"], *style, color=color, label=text, **kw)
+    if int(c.n.max()) > 1:
+        ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
+                        color=color, alpha=alpha, lw=0)
+
+
+def _label_panel(ax, env: str, ylabel: str) -> None:
+    ax.set_title(env)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
+    ax.grid(alpha=0.3)
 
 
 def plot_free_fraction(curves: pd.DataFrame):
     """One panel per env: each RPP model's actor (solid) and critic (dashed) free share, ± one std."""
     envs = sorted(curves.env.unique()) or ["(no RPP runs)"]
-    cols = min(3, len(envs))
-    rows = int(np.ceil(len(envs) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    fig, axes = _env_panels(envs)
     present = model_order(curves.model.unique())
-    for ax, env in zip(axes.flat, envs):
+    for ax, env in zip(axes, envs):
         for model in present:
             for part, style in FREE_KEYS.values():
                 c = curves[(curves.env == env) & (curves.model == model) & (curves.part == part)]
                 if c.empty:
                     continue
                 n = int(c.n.max())
-                ax.plot(c.steps, c["mean"], style, color=color(model, present),
-                        label=f"{label(model)}: {part} ({n} seed{'s' if n > 1 else ''})")
-                if n > 1:
-                    ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
-                                    color=color(model, present), alpha=0.15, lw=0)
+                _band(ax, c, color(model, present), 0.15, f"{label(model)}: {part} ({n} seed{'s' if n > 1 else ''})",
+                      style)
         ax.set_ylim(0, 1)
-        ax.set_title(env)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("free path's share |B| / (|A| + |B|)")
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
-        ax.grid(alpha=0.3)
+        _label_panel(ax, env, "free path's share |B| / (|A| + |B|)")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="x-small")
-    for ax in list(axes.flat)[len(envs):]:
-        ax.set_visible(False)
     fig.suptitle("SAC on MuJoCo: how far the RPP networks drift from equivariance")
     return fig
 
@@ -257,32 +275,20 @@ def plot_returns(curves: pd.DataFrame, models: list[str], title: str, ylabel: st
     """One panel per env, one line per model with a band of ± one std over seeds (``models``: the base
     models drawn, each with its :data:`VARIANTS` runs)."""
     envs = sorted(curves.env.unique())
-    cols = min(3, max(1, len(envs)))
-    rows = int(np.ceil(len(envs) / cols)) or 1
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    fig, axes = _env_panels(envs)
     present = model_order(m for m in curves.model.unique() if m.split("+")[0] in models)
-    for ax, env in zip(axes.flat, envs):
+    for ax, env in zip(axes, envs):
         for model in present:
             c = curves[(curves.env == env) & (curves.model == model)]
             if c.empty:
                 continue
             n = int(c.n.max())
             text = f"{label(model)} (mean ± std, {n} seeds)" if n > 1 else f"{label(model)} (1 seed)"
-            ax.plot(c.steps, c["mean"], color=color(model, present), label=text,
-                    marker="o" if len(c) < 12 else None, ms=3)
-            if n > 1:
-                ax.fill_between(c.steps, c["mean"] - c["std"].fillna(0), c["mean"] + c["std"].fillna(0),
-                                color=color(model, present), alpha=0.2, lw=0)
+            _band(ax, c, color(model, present), 0.2, text, marker="o" if len(c) < 12 else None, ms=3)
         lo, hi = ax.get_ylim()  # returns from 0: a flat curve (Ant standing still) must not look like a gap
         ax.set_ylim(min(lo, 0.0), max(hi, 0.0))
-        ax.set_title(env)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel(ylabel)
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
-        ax.grid(alpha=0.3)
+        _label_panel(ax, env, ylabel)
         ax.legend(fontsize="x-small")
-    for ax in list(axes.flat)[len(envs):]:
-        ax.set_visible(False)
     fig.suptitle(title)
     return fig
 
