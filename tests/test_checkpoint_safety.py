@@ -71,3 +71,29 @@ def test_damaged_latest_checkpoint_falls_back_to_the_previous(tmp_path, capsys):
     (tmp_path / "ckpt" / "checkpoint.prev.pkl").write_bytes(b"PK\x03\x04garbage")
     assert log.load_checkpoint() is None  # both damaged: start over, said twice
     assert capsys.readouterr().err.count("is damaged") == 2
+
+
+def test_read_checkpoint_reads_another_run_s_state_and_changes_nothing_there(tmp_path, capsys):
+    """read_checkpoint: the state load_checkpoint would resume from (the previous one where the latest
+    is damaged), leaving the folder as it was, a live writer's temp file included; None where empty."""
+    from rpp.experiments import read_checkpoint
+
+    log = PrintLogger(tmp_path / "ckpt")
+    assert read_checkpoint(tmp_path / "ckpt") is None
+    for step in (1, 2):
+        log.save_checkpoint({"step": step, "w": torch.randn(10)})
+    writing = tmp_path / "ckpt" / ".ckpt-live"
+    writing.write_bytes(b"x" * 100)  # the running job's write in progress
+
+    def listing():
+        return sorted((p.name, p.stat().st_size) for p in (tmp_path / "ckpt").iterdir())
+
+    before = listing()
+    assert read_checkpoint(tmp_path / "ckpt")["step"] == 2
+    assert listing() == before
+    latest = tmp_path / "ckpt" / "checkpoint.pkl"
+    latest.write_bytes(latest.read_bytes()[:50])
+    before = listing()
+    assert read_checkpoint(str(tmp_path / "ckpt"))["step"] == 1
+    assert "is damaged" in capsys.readouterr().err
+    assert listing() == before and writing.exists()

@@ -492,3 +492,28 @@ def test_free_fractions_of_a_layer_shrunk_to_zero_are_zero_not_nan():
     with torch.no_grad():
         next(p for n, p in m.named_parameters() if n.endswith("weight_basic")).fill_(float("nan"))
     assert any(v != v for v in free_fractions(m).values())
+
+
+def test_zeroed_restores_parameters_bit_for_bit_even_on_error():
+    """rpp.nn.zeroed: the given parameters read 0 inside the block (the model's output changes), the
+    others are untouched, and all are restored exactly afterwards, also when the block raises."""
+    import pytest
+    import torch
+
+    from rpp.nn import zeroed
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.Tanh(), torch.nn.Linear(8, 2))
+    x = torch.randn(5, 4)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    y = net(x)
+    with zeroed([net[2].weight, None, net[2].bias]):
+        assert torch.count_nonzero(net[2].weight) == 0 and torch.count_nonzero(net[2].bias) == 0
+        assert torch.equal(net[0].weight, before["0.weight"])
+        assert torch.count_nonzero(net(x)) == 0
+    with pytest.raises(RuntimeError, match="inside"):
+        with zeroed(net.parameters()):
+            raise RuntimeError("inside")
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, before[k]), k
+    assert torch.equal(net(x), y) and all(p.requires_grad for p in net.parameters())

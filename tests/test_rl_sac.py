@@ -355,6 +355,40 @@ def test_policy_equivariance_error_is_zero_only_for_an_equivariant_policy(env_id
         assert math.isnan(policy_equivariance_error(wide, sym, np.zeros((4, sym.original_obs_dim))))
 
 
+@pytest.mark.parametrize("env_id", ["Walker2d-v5", "Humanoid-v5"])
+def test_critic_invariance_error_is_zero_only_for_invariant_critics(env_id):
+    """critic_invariance_error: ~0 for RPP critics with their free paths off (and for EMLP critics), clearly
+    not with free paths of the equivariant path's size or for MLP critics; NaN for MLP critics fed
+    Humanoid's 270-entry observation."""
+    from rpp.rl.networks import RPPTwinQ, critic_invariance_error
+
+    sym = symmetries.get(env_id)
+    rng = np.random.default_rng(0)
+    obs, act = rng.normal(size=(64, sym.obs_dim)), rng.uniform(-1, 1, size=(64, sym.action_dim))
+    torch.manual_seed(0)
+    rpp, emlp = RPPTwinQ(sym), RPPTwinQ(sym, free_path=False)
+    for q in rpp.q:
+        q.zero_free_()
+    assert critic_invariance_error(rpp, sym, obs, act) < 1e-5
+    assert critic_invariance_error(emlp, sym, obs, act) < 1e-5
+    with torch.no_grad():
+        for m in rpp.modules():
+            if hasattr(m, "weight_basic") and m.weight_basic.dim() == 2:
+                m.weight_basic.normal_(0, 1 / math.sqrt(m.in_features))
+    assert critic_invariance_error(rpp, sym, obs, act) > 0.05
+    assert critic_invariance_error(MLPTwinQ(sym.obs_dim, sym.action_dim), sym, obs, act) > 0.05
+    # centred: against Q's spread over the states, not its rms; a common offset changes only the plain one
+    plain, centred = (critic_invariance_error(rpp, sym, obs, act, c) for c in (False, True))
+    with torch.no_grad():
+        for q in rpp.q:
+            q.network[-1].bias_coeff.add_(100.0)  # Q + 100 everywhere: as invariant as before
+    assert critic_invariance_error(rpp, sym, obs, act) < plain / 10
+    assert critic_invariance_error(rpp, sym, obs, act, centered=True) == pytest.approx(centred, rel=1e-4)
+    if sym.original_obs_dim != sym.obs_dim:
+        wide = MLPTwinQ(sym.original_obs_dim, sym.action_dim)
+        assert math.isnan(critic_invariance_error(wide, sym, np.zeros((4, sym.original_obs_dim)), act[:4]))
+
+
 @pytest.mark.parametrize("env_id,extra", [("Hopper-v5", {}), ("Walker2d-v5", {}),
                                           ("Hopper-v5", {"bilinear_rank": 0}), ("Walker2d-v5", {"bilinear_rank": 0}),
                                           ("Walker2d-v5", {"rpp_init": "original"})],
@@ -479,3 +513,101 @@ def test_compiled_rpp_updates_match_eager_to_rounding():
     with acting(cfg):
         torch.testing.assert_close(compiled.act(obs, deterministic=True), eager.act(obs, deterministic=True),
                                    rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5"])
+def test_emlp_policy_is_the_rpp_policy_without_its_free_path_and_stays_equivariant(tmp_path, env_id):
+    """emlp_policy: the RPP actor's network with no free parameters (the same equivariant parameter
+    shapes), its mean action equivariant to float32 rounding before and after SAC updates (where an
+    RPP policy's is not), a free-path decay not read, and rpp_init: original refused at validation."""
+    from rpp.experiments import PrintLogger
+    from rpp.experiments.experiment import ValidationError
+    from rpp.rl.networks import policy_equivariance_error
+
+    exp = get("mujoco_sac")
+    sym = symmetries.get(env_id)
+    agents = {}
+    for model in ("emlp_policy", "rpp_policy"):
+        torch.manual_seed(0)
+        agents[model] = build_agent(exp.validate({"env": env_id, "model": model}), sym, sym.obs_dim,
+                                    sym.action_dim, "cpu")
+    emlp, rpp = (dict(agents[m].actor.named_parameters()) for m in ("emlp_policy", "rpp_policy"))
+    assert not any(n.endswith(("_basic",)) for n in emlp)
+    assert {n: p.shape for n, p in rpp.items() if not n.endswith("_basic")} == {n: p.shape for n, p in emlp.items()}
+    with torch.no_grad():  # the same equivariant prior, and the same function, on the same equivariant weights
+        missing = agents["rpp_policy"].actor.load_state_dict(agents["emlp_policy"].actor.state_dict(), strict=False)
+        assert not missing.unexpected_keys and all(k.endswith("_basic") for k in missing.missing_keys)
+        agents["rpp_policy"].actor.net.zero_free_()
+        assert float(agents["emlp_policy"].actor.prior_penalty()) == pytest.approx(
+            float(agents["rpp_policy"].actor.prior_penalty()))
+        x = torch.randn(8, sym.obs_dim)
+        torch.testing.assert_close(agents["emlp_policy"].actor(x)[0], agents["rpp_policy"].actor(x)[0])
+    rng = np.random.default_rng(0)
+    batch = {"obs": torch.as_tensor(rng.normal(size=(64, sym.obs_dim)), dtype=torch.float32),
+             "action": torch.as_tensor(rng.uniform(-1, 1, size=(64, sym.action_dim)), dtype=torch.float32),
+             "reward": torch.as_tensor(rng.normal(size=64), dtype=torch.float32),
+             "terminated": torch.zeros(64), "episode_end": torch.zeros(64)}
+    batch["next_obs"] = batch["obs"] + 0.01
+    states = rng.normal(size=(128, sym.obs_dim))
+    for model, agent in agents.items():
+        for _ in range(3):
+            agent.update(batch)
+        err = policy_equivariance_error(agent.actor, sym, states)
+        assert (err < 1e-5) if model == "emlp_policy" else (err > 1e-3), (model, err)
+    assert (exp.identity(exp.validate({"env": env_id, "model": "emlp_policy"}))
+            != exp.identity(exp.validate({"env": env_id, "model": "rpp_policy"})))
+    with pytest.raises(ValidationError, match="needs a free path"):
+        exp.validate({"env": env_id, "model": "emlp_policy", "rpp_init": "original"})
+    small = {"env": env_id, "model": "emlp_policy", "hidden": [16, 16], "batch_size": 8, "total_steps": 40,
+             "start_steps": 20, "eval_every": 40, "eval_episodes": 1, "log_every": 20, "checkpoint_every": 0}
+    summary = exp.run(exp.validate(small), PrintLogger(tmp_path / "checkpoint", every=10**9))
+    assert summary["steps"] == 40 and math.isfinite(summary["final_return"])
+
+
+def test_emlp_policy_critic_has_invariant_critics_without_free_paths(tmp_path):
+    """emlp_policy_critic: the RPP policy + critic without free paths. Its critics are the RPP critics'
+    equivariant networks (same parameter shapes, no free ones), each Q invariant, Q(T s, A a) = Q(s, a),
+    before and after SAC updates (where an RPP critic's is not), the critics' free-path decay not read,
+    rpp_init: original refused; a short run finishes."""
+    from rpp.experiments import PrintLogger
+    from rpp.experiments.experiment import ValidationError
+
+    exp = get("mujoco_sac")
+    sym = symmetries.get("Walker2d-v5")
+    agents = {}
+    for model in ("emlp_policy_critic", "rpp_policy_critic"):
+        torch.manual_seed(0)
+        cfg = exp.validate({"env": "Walker2d-v5", "model": model, "critic_basic_wd": 1e-3})
+        agents[model] = build_agent(cfg, sym, sym.obs_dim, sym.action_dim, "cpu")
+    emlp, rpp = (dict(agents[m].critic.named_parameters()) for m in ("emlp_policy_critic", "rpp_policy_critic"))
+    assert emlp and not any(n.endswith("_basic") for n in emlp)
+    assert any(n.endswith("_basic") for n in rpp)
+    assert {n: p.shape for n, p in rpp.items() if not n.endswith("_basic")} == {n: p.shape for n, p in emlp.items()}
+    assert not any(n.endswith("_basic") for n, _ in agents["emlp_policy_critic"].actor.named_parameters())
+    assert float(agents["emlp_policy_critic"].critic.prior_penalty()) == 0.0  # no decay on either path
+
+    batch = _batch(obs=sym.obs_dim, act=sym.action_dim)
+    rng = np.random.default_rng(0)
+    s = rng.normal(size=(32, sym.obs_dim))
+    a = rng.uniform(-1, 1, size=(32, sym.action_dim))
+    g = sym.check_elements()[0][1]  # the leg swap
+
+    def invariance_error(critic):
+        with torch.no_grad():
+            q, q_moved = (critic(torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32))
+                          for x, u in ((s, a), (sym.transform_obs(s, g), sym.transform_actions(a, g))))
+            return float((q_moved - q).abs().max() / q.abs().max())
+
+    assert invariance_error(agents["emlp_policy_critic"].critic) < 1e-5
+    for model, agent in agents.items():
+        for _ in range(3):
+            agent.update(batch)
+        err = invariance_error(agent.critic)
+        assert (err < 1e-5) if model == "emlp_policy_critic" else (err > 1e-4), (model, err)
+    with pytest.raises(ValidationError, match="needs a free path"):
+        exp.validate({"env": "Walker2d-v5", "model": "emlp_policy_critic", "rpp_init": "original"})
+    small = {"env": "Walker2d-v5", "model": "emlp_policy_critic", "hidden": [16, 16], "batch_size": 8,
+             "total_steps": 40, "start_steps": 20, "eval_every": 40, "eval_episodes": 1, "log_every": 20,
+             "checkpoint_every": 0}
+    summary = exp.run(exp.validate(small), PrintLogger(tmp_path / "checkpoint", every=10**9))
+    assert summary["steps"] == 40 and math.isfinite(summary["final_return"])

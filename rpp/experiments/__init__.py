@@ -15,12 +15,13 @@ The ``log`` object passed to ``run`` (see :class:`Logger`)::
     log.artefact(name, path)      # register a file other jobs may need
     log.device                    # "cpu" or "cuda:0": where to put tensors
 
+Another run's checkpoint is read, changing nothing in its folder, with ``read_checkpoint(dir)``.
 Run one without a database: ``python -m rpp.experiments NAME --cfg key=value ...``.
 """
 from __future__ import annotations
 
 from .experiment import Experiment, Param, ValidationError
-from .logger import Interrupted, Logger, PrintLogger
+from .logger import Interrupted, Logger, PrintLogger, read_checkpoint
 from .registry import REGISTRY, get, register
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "Logger",
     "PrintLogger",
     "Interrupted",
+    "read_checkpoint",
     "REGISTRY",
     "get",
     "register",

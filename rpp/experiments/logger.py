@@ -97,24 +97,12 @@ class Logger:
         A damaged latest checkpoint (a truncated file, a full disk) falls back to the previous one,
         and a damaged previous one to a fresh start, each with a warning naming the file. Loading
         runs no code from the file: states hold tensors, numbers, strings, lists and dicts (numpy
-        arrays are allowed too); a file that refers to anything else is refused, loudly.
+        arrays are allowed too); a file that refers to anything else is refused, loudly. The temp
+        files of writers that were killed are removed (the caller is the run that owns the folder).
         """
-        for stale in self.checkpoint_dir.glob(".ckpt-*"):  # temp files of writers that were killed
+        for stale in self.checkpoint_dir.glob(".ckpt-*"):
             stale.unlink(missing_ok=True)
-        for name in (CHECKPOINT_FILE, PREVIOUS_FILE):
-            path = self.checkpoint_dir / name
-            if not path.exists():
-                continue
-            try:
-                with open(path, "rb") as f:
-                    return _load(f)
-            except pickle.UnpicklingError as e:
-                if _refused(e):
-                    raise
-                _warn_damaged(path, e)
-            except Exception as e:  # noqa: BLE001 - any reader error of a damaged file
-                _warn_damaged(path, e)
-        return None
+        return read_checkpoint(self.checkpoint_dir)
 
     def artefact(self, name: str, path: str | os.PathLike) -> None:
         """Register a file produced by this run under ``name`` (for grids that ``need`` it)."""
@@ -171,6 +159,26 @@ class _DataUnpickler(pickle.Unpickler):
 
     def find_class(self, module, name):
         raise pickle.UnpicklingError(f"checkpoint refers to {module}.{name}: only plain data is loaded")
+
+
+def read_checkpoint(checkpoint_dir: str | os.PathLike) -> Any | None:
+    """The state of the last checkpoint saved in ``checkpoint_dir``, or None, read as
+    :meth:`Logger.load_checkpoint` reads it (falling back to the previous one, running no code from the
+    file) but changing nothing there: for looking at another run's checkpoint, even while it runs."""
+    for name in (CHECKPOINT_FILE, PREVIOUS_FILE):
+        path = Path(checkpoint_dir) / name
+        if not path.exists():
+            continue
+        try:
+            with open(path, "rb") as f:
+                return _load(f)
+        except pickle.UnpicklingError as e:
+            if _refused(e):
+                raise
+            _warn_damaged(path, e)
+        except Exception as e:  # noqa: BLE001 - any reader error of a damaged file
+            _warn_damaged(path, e)
+    return None
 
 
 def _load(f):

@@ -1,7 +1,10 @@
 """SAC on gymnasium v5 MuJoCo envs with MLP or RPP-EMLP policies and critics (RPP paper C.3, Table 4, Fig. 6).
 
 One job = one (env, model, seed). Models: ``mlp`` (the baseline), ``rpp_policy`` (RPP actor, MLP critics),
-``rpp_policy_critic`` (both RPP). The loop follows the original RL/train_rpp.py: 9,999 uniform random
+``rpp_policy_critic`` (both RPP), and two ablations not in the paper that say what exact equivariance does:
+``emlp_policy`` (the RPP policy without its free path, an exactly equivariant EMLP actor with MLP critics)
+and ``emlp_policy_critic`` (RPP policy + critic without free paths: an EMLP actor and invariant EMLP
+critics). The loop follows the original RL/train_rpp.py: 9,999 uniform random
 actions, then one gradient step per env step from step 10,000 on; evaluation every ``eval_every`` steps
 over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this differs from the original:
 - gymnasium v5 envs (the original ran gym v2 on mujoco-py); the bootstrap is masked on ``terminated``
@@ -17,9 +20,11 @@ over ``eval_episodes`` deterministic episodes (``tanh(mean)``). Where this diffe
   original`` starts them as the original's flax layers (:func:`rpp.rl.networks.original_init_`).
 ``compile: true`` runs the RPP networks' updates through ``torch.compile`` (the original's were jax-jitted).
 
-Each evaluation logs the mean return and length and ``eval_equiv_err``, how far the policy's mean action
+Each evaluation logs the mean return and length, ``eval_equiv_err``, how far the policy's mean action
 is from equivariant on the evaluation states (:func:`rpp.rl.networks.policy_equivariance_error`; the
-original logged it every eighth evaluation); training rows add the free paths' weight-norm shares.
+original logged it every eighth evaluation), and ``eval_critic_equiv_err``, how far the critics' Q is from
+invariant there at the policy's deterministic actions (:func:`rpp.rl.networks.critic_invariance_error`;
+not in the original); training rows add the free paths' weight-norm shares.
 
 Checkpoints (every ``checkpoint_every`` steps): networks, targets, optimisers, temperature, the replay
 buffer (one float32 ``.npz``), both envs' simulator states and random streams, and the loop's
@@ -32,7 +37,9 @@ import time
 
 from .experiment import Experiment, Param
 
-MODELS = ("mlp", "rpp_policy", "rpp_policy_critic")
+MODELS = ("mlp", "rpp_policy", "rpp_policy_critic", "emlp_policy", "emlp_policy_critic")
+FREE_PATH_MODELS = ("rpp_policy", "rpp_policy_critic")  # those whose actor has a free path
+EQUIVARIANT_CRITIC_MODELS = ("rpp_policy_critic", "emlp_policy_critic")  # RPP or EMLP critics, not MLPs
 ENVS = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Swimmer-v5", "Ant-v5", "Humanoid-v5")
 
 
@@ -50,14 +57,16 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
     hidden = tuple(cfg["hidden"])
     rpp = cfg["model"] != "mlp"
     rank = cfg["bilinear_rank"] or None  # 0: emlp's full family
+    free = cfg["model"] in FREE_PATH_MODELS  # RPP networks have free paths; EMLP ones do not
     if rpp:
-        actor = RPPActor(sym, var(cfg["actor_equiv_wd"]), var(cfg["actor_basic_wd"]), num_layers=len(hidden),
-                         small_init=cfg["small_init"], bilinear_rank=rank, init=cfg["rpp_init"])
+        actor = RPPActor(sym, var(cfg["actor_equiv_wd"]), var(cfg["actor_basic_wd"]) if free else None,
+                         num_layers=len(hidden), small_init=cfg["small_init"], bilinear_rank=rank,
+                         init=cfg["rpp_init"], free_path=free)
     else:
         actor = MLPActor(obs_dim, action_dim, hidden, small_init=cfg["small_init"])
-    if cfg["model"] == "rpp_policy_critic":
-        critic = RPPTwinQ(sym, var(cfg["critic_equiv_wd"]), var(cfg["critic_basic_wd"]), num_layers=len(hidden),
-                          bilinear_rank=rank, init=cfg["rpp_init"])
+    if cfg["model"] in EQUIVARIANT_CRITIC_MODELS:
+        critic = RPPTwinQ(sym, var(cfg["critic_equiv_wd"]), var(cfg["critic_basic_wd"]) if free else None,
+                          num_layers=len(hidden), bilinear_rank=rank, init=cfg["rpp_init"], free_path=free)
     else:
         critic = MLPTwinQ(obs_dim, action_dim, hidden)
     betas = {"auto": (0.5, 0.999) if rpp else (0.9, 0.999), "gan": (0.5, 0.999), "default": (0.9, 0.999)}
@@ -72,13 +81,13 @@ def build_agent(cfg: dict, sym, obs_dim: int, action_dim: int, device):
 
 
 def compile_rpp_networks(agent) -> int:
-    """``torch.compile`` every RPP-EMLP of ``agent`` in place (actor, critics, target critics: state dict
+    """``torch.compile`` every (RPP-)EMLP of ``agent`` in place (actor, critics, target critics: state dict
     keys unchanged); returns how many. Acting stays eager (:func:`acting`): batch-1 calls would only add
     graphs to compile."""
-    from rpp.nn import RPPEMLP
+    from rpp.nn import EMLP
 
     nets = [m for part in (agent.actor, agent.critic, agent.critic_target) for m in part.modules()
-            if isinstance(m, RPPEMLP)]
+            if isinstance(m, EMLP)]
     for m in nets:
         m.compile()
     return len(nets)
@@ -133,8 +142,9 @@ def run(cfg: dict, log) -> dict:
     import torch
 
     from rpp.rl import symmetries
+    from rpp.nn import frozen_weights
     from rpp.rl.envs import get_state, make, set_state, to_env_action
-    from rpp.rl.networks import free_fraction, policy_equivariance_error
+    from rpp.rl.networks import critic_invariance_error, free_fraction, policy_equivariance_error
     from rpp.rl.replay import ReplayBuffer
 
     seed, total, start_steps = cfg["seed"], cfg["total_steps"], cfg["start_steps"]
@@ -212,21 +222,26 @@ def run(cfg: dict, log) -> dict:
             rates = {"steps_per_s": (s["step"] - steps_at_log) / max(now - t_log, 1e-9)}
             t_log, steps_at_log = now, s["step"]
             extra = {}
-            if cfg["model"] != "mlp":
+            if cfg["model"] in FREE_PATH_MODELS:
                 extra["actor_free_fraction"] = free_fraction(agent.actor)
             if cfg["model"] == "rpp_policy_critic":
                 extra["critic_free_fraction"] = free_fraction(agent.critic)
             log.log(step, **{k: float(v) for k, v in info.items()}, alpha=agent.alpha, **rates, **extra)
         if s["step"] % cfg["eval_every"] == 0 or s["step"] == total:
             visited = []
-            with acting(cfg):
+            with acting(cfg), frozen_weights():  # the episodes and the equivariance check share one assembly
                 returns, lengths = evaluate(agent, eval_env, cfg["eval_episodes"], seed + 10_000 + s["evals"],
                                             device, visited)
-                equiv_err = policy_equivariance_error(agent.actor, sym, np.stack(visited))
+                states = np.stack(visited)
+                equiv_err = policy_equivariance_error(agent.actor, sym, states)
+                # at the deterministic actions: no draw from the policy's random stream
+                actions = agent.act(torch.as_tensor(states, dtype=torch.float32, device=device), deterministic=True)
+                critic_err = critic_invariance_error(agent.critic, sym, states, actions.cpu().numpy())
             s["evals"] += 1
             s["last_eval"] = float(np.mean(returns))
             s["best"] = float(max(s["best"], s["last_eval"]))
-            extra = {} if math.isnan(equiv_err) else {"eval_equiv_err": equiv_err}
+            extra = {k: v for k, v in (("eval_equiv_err", equiv_err), ("eval_critic_equiv_err", critic_err))
+                     if not math.isnan(v)}
             log.log(step, eval_return=s["last_eval"], eval_return_std=float(np.std(returns)),
                     eval_length=float(np.mean(lengths)), **extra)
             t_log = time.perf_counter()  # evaluation time is not counted in steps/s
@@ -248,13 +263,21 @@ def run(cfg: dict, log) -> dict:
     return summary
 
 
+def check(cfg: dict) -> None:
+    """At submit: options the model cannot take."""
+    if cfg["model"] not in ("mlp", *FREE_PATH_MODELS) and cfg["rpp_init"] != "ours":
+        raise ValueError(f"'original' needs a free path, and {cfg['model']}'s EMLP networks have none")
+
+
 EXPERIMENT = Experiment(
     name="mujoco_sac",
     doc="SAC on MuJoCo v5 envs: MLP vs RPP-EMLP policy (and critic)",
     run=run,
     params={
         "env": Param("str", "Hopper-v5", "gymnasium env id", choices=ENVS),
-        "model": Param("str", "mlp", "mlp, rpp_policy (RPP actor) or rpp_policy_critic (RPP actor and critics)",
+        "model": Param("str", "mlp", "mlp, rpp_policy (RPP actor), rpp_policy_critic (RPP actor and critics), "
+                                     "emlp_policy (EMLP actor: the RPP actor without its free path) or "
+                                     "emlp_policy_critic (EMLP actor and critics)",
                        choices=MODELS),
         "variant": Param("str", "verified", "symmetry reps: verified (checked in the simulator) or paper",
                          choices=("verified", "paper")),
@@ -272,7 +295,7 @@ EXPERIMENT = Experiment(
         "target_entropy": Param("float", None, "default: -|A| / 2 (the original's)"),
         "actor_equiv_wd": Param("float", 1e-6, "the original's policy weight decay on the equivariant path", min=0),
         "actor_basic_wd": Param("float", 1e-6, "the original's policy weight decay on the free path", min=0),
-        "critic_equiv_wd": Param("float", 0.0, "RPP critic's equivariant-path weight decay", min=0),
+        "critic_equiv_wd": Param("float", 0.0, "RPP (or EMLP) critic's equivariant-path weight decay", min=0),
         "critic_basic_wd": Param("float", 0.0, "RPP critic's free-path weight decay", min=0),
         "mlp_inputs": Param("str", "state", "what the MLP networks see: state (the observation the RPP networks "
                                             "take their features from; Humanoid: 45 entries) or original (what the "
@@ -305,4 +328,6 @@ EXPERIMENT = Experiment(
                                         "eager: compiled they were slower)",
                          since="0.3"),
     },
+    check=check,
+    check_key="rpp_init",
 )

@@ -8,7 +8,7 @@ from .basis import HomBasis
 from .bilinear import BiLinear
 from .conv import ConvNet, RPPConv, RPPConvNet
 from .diagnostics import (equivariance_error, free_fractions, layer_report, off_equivariant_fraction,
-                          scale_adjusted_equivariance_error)
+                          scale_adjusted_equivariance_error, zeroed)
 from .emlp import EMLP, EMLPH, RPPEMLP, RPPEMLPH, EMLPBlock, hidden_reps
 from .gated import GatedNonlinearity, RPPGatedNonlinearity, gate_indices, gated, swish
 from .hamiltonian import hamiltonian_dynamics
@@ -25,4 +25,5 @@ __all__ = [
     "GatedNonlinearity", "RPPGatedNonlinearity", "gate_indices", "gated", "swish", "hamiltonian_dynamics",
     "EquivariantLinear", "RPPLinear", "frozen_weights", "MLP", "MLPH", "Swish", "DEFAULT_BASIC_PRIOR_VAR",
     "DEFAULT_EQUIV_PRIOR_VAR", "PriorLayer", "prior_penalty", "prior_var_from_wd", "wd_from_prior_var", "stacked_forward",
+    "zeroed",
 ]

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from contextlib import contextmanager
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import torch
 from torch import nn
@@ -13,7 +14,35 @@ from .gated import RPPGatedNonlinearity
 from .linear import EquivariantLinear, RPPLinear
 
 __all__ = ["equivariance_error", "scale_adjusted_equivariance_error", "off_equivariant_fraction", "layer_report",
-           "free_fractions", "free_share"]
+           "free_fractions", "free_share", "zeroed"]
+
+
+@contextmanager
+def zeroed(params: Iterable[torch.Tensor]) -> Iterator[None]:
+    """Parameters set to 0 inside the block and restored bit for bit after it (also on an error): to
+    measure what a part of a model contributes, e.g. ``with zeroed(head_free_params): err = ...``.
+
+    Examples::
+
+        >>> lin = torch.nn.Linear(3, 2)
+        >>> w = lin.weight.detach().clone()
+        >>> with zeroed([lin.bias]):
+        ...     float(lin.bias.abs().sum())
+        0.0
+        >>> torch.equal(lin.weight, w)
+        True
+    """
+    params = [p for p in params if p is not None]
+    kept = [p.detach().clone() for p in params]
+    try:
+        with torch.no_grad():
+            for p in params:
+                p.zero_()
+        yield
+    finally:
+        with torch.no_grad():
+            for p, v in zip(params, kept):
+                p.copy_(v)
 
 
 def off_equivariant_fraction(weight: torch.Tensor, rep_in: Any = None, rep_out: Any = None,

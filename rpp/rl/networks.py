@@ -174,19 +174,27 @@ class RPPActor(nn.Module):
         num_layers: hidden RPP-EMLP blocks (the original: 2, one per ``hidden_dims`` entry).
         small_init: start the output layer 100x smaller (the original's default).
         init: ``ours`` (:class:`rpp.nn.RPPLinear`'s) or ``original`` (:func:`original_init_`).
+        free_path: False for an exactly equivariant policy (an :class:`rpp.nn.EMLP`, the RPP-EMLP without
+            its free path; ``basic_prior_var`` must then be None and ``init`` ``ours``).
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
                  num_layers: int = 2, small_init: bool = True, bilinear_rank: int | None = 1,
-                 init: str = "ours") -> None:
+                 init: str = "ours", free_path: bool = True) -> None:
         super().__init__()
-        from rpp.nn import RPPEMLP
+        from rpp.nn import EMLP, RPPEMLP
 
         self.sym = sym
         self.action_dim = sym.action_dim
-        self.net = RPPEMLP(sym.state_rep, sym.action_rep + sym.action_std_rep, sym.group, ch=sym.middle_rep,
-                           num_layers=num_layers, equiv_prior_var=equiv_prior_var, basic_prior_var=basic_prior_var,
-                           bilinear_rank=bilinear_rank)
+        reps = (sym.state_rep, sym.action_rep + sym.action_std_rep, sym.group)
+        if free_path:
+            self.net = RPPEMLP(*reps, ch=sym.middle_rep, num_layers=num_layers, equiv_prior_var=equiv_prior_var,
+                               basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank)
+        elif basic_prior_var is not None or _check_init(init) != "ours":
+            raise ValueError("an actor without a free path takes no basic_prior_var and only init 'ours'")
+        else:
+            self.net = EMLP(*reps, ch=sym.middle_rep, num_layers=num_layers, equiv_prior_var=equiv_prior_var,
+                            bilinear_rank=bilinear_rank)
         if _check_init(init) == "original":
             original_init_(self.net, head_fan=self.action_dim)  # two heads of |A| outputs there
         if small_init:
@@ -216,6 +224,8 @@ class RPPTwinQ(nn.Module):
     Args:
         sym, equiv_prior_var, basic_prior_var, num_layers, bilinear_rank, init: as :class:`RPPActor`
             (no smaller output layer: the original's critics start theirs at full scale).
+        free_path: False for exactly invariant critics (two :class:`rpp.nn.EMLP` networks, the RPP-EMLPs
+            without their free paths; ``basic_prior_var`` must then be None and ``init`` ``ours``).
 
     Shape:
         - Input: ``obs (B, obs_dim)``, ``action (B, action_dim)``
@@ -223,15 +233,22 @@ class RPPTwinQ(nn.Module):
     """
 
     def __init__(self, sym: Any, equiv_prior_var: float | None = None, basic_prior_var: float | None = None,
-                 num_layers: int = 2, bilinear_rank: int | None = 1, init: str = "ours") -> None:
+                 num_layers: int = 2, bilinear_rank: int | None = 1, init: str = "ours",
+                 free_path: bool = True) -> None:
         super().__init__()
-        from rpp.nn import RPPEMLP
+        from rpp.nn import EMLP, RPPEMLP
         from rpp.reps import Scalar
 
         self.sym = sym
-        self.q = nn.ModuleList(RPPEMLP(sym.state_rep + sym.action_rep, Scalar, sym.group, ch=sym.middle_rep,
-                                       num_layers=num_layers, equiv_prior_var=equiv_prior_var,
-                                       basic_prior_var=basic_prior_var, bilinear_rank=bilinear_rank)
+        if free_path:
+            net, free = RPPEMLP, {"basic_prior_var": basic_prior_var}
+        elif basic_prior_var is not None or _check_init(init) != "ours":
+            raise ValueError("critics without a free path take no basic_prior_var and only init 'ours'")
+        else:
+            net, free = EMLP, {}
+        self.q = nn.ModuleList(net(sym.state_rep + sym.action_rep, Scalar, sym.group, ch=sym.middle_rep,
+                                   num_layers=num_layers, equiv_prior_var=equiv_prior_var,
+                                   bilinear_rank=bilinear_rank, **free)
                                for _ in range(2))
         if _check_init(init) == "original":
             for q in self.q:
@@ -304,3 +321,30 @@ def policy_equivariance_error(actor: nn.Module, sym: Any, obs) -> float:
             for _, g in sym.check_elements()]
     return float(np.mean(errs))
 
+
+
+@torch.no_grad()
+def critic_invariance_error(critic: nn.Module, sym: Any, obs, actions, centered: bool = False) -> float:
+    """How far the twin critics' Q is from invariant at the raw observations ``obs`` (N, obs_dim) and
+    env-order ``actions`` (N, action_dim): the mean over :meth:`sym.check_elements
+    <rpp.rl.symmetries.EnvSymmetry.check_elements>` of :func:`rel_err` between ``Q(T_g s, A_g a)`` and
+    ``Q(s, a)``, both networks' values together. 0 for invariant critics (an exact symmetry's optimal Q
+    is invariant); NaN where the critics' input cannot be moved (MLPs on Humanoid's 270-entry
+    observation). Q's common offset over the states dominates its rms, so this is small for any
+    critic; ``centered`` measures the error against Q's spread over the states instead (each network's
+    mean Q on ``obs`` subtracted from both sides)."""
+    import numpy as np
+
+    obs, actions = np.asarray(obs, dtype=np.float64), np.asarray(actions, dtype=np.float64)
+    p = next(critic.parameters())
+    if isinstance(critic, MLPTwinQ) and obs.shape[-1] != sym.obs_dim:
+        return math.nan
+
+    def q(x, a):
+        return critic(*(torch.as_tensor(v, dtype=p.dtype, device=p.device) for v in (x, a))).double().cpu()
+
+    q0 = q(obs, actions)
+    mean = q0.mean(-1, keepdim=True) if centered else 0.0
+    errs = [rel_err(q(sym.transform_obs(obs, g), sym.transform_actions(actions, g)) - mean, q0 - mean)
+            for _, g in sym.check_elements()]
+    return float(np.mean(errs))
