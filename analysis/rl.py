@@ -12,6 +12,9 @@ Reads every job of the ``mujoco_sac`` experiment in the given grids and writes:
   rl_equivariance.png/.pdf (where the runs logged it: those queued before it existed did not)
                           per env: the policy's mean-action equivariance error on the evaluation episodes'
                           states (rpp.rl.networks.policy_equivariance_error) vs env steps, every model
+  rl_critic_equivariance.md, rl_critic_equivariance.png/.pdf
+                          the same for the critics' Q invariance error at the policy's actions
+                          (rpp.rl.networks.critic_invariance_error), where the runs logged it
   rl_free_fraction.png/.pdf
                           per env: the free path's share of the RPP networks' weight norm vs env steps
                           (how far actor and critic drift from equivariance), mean ± std over seeds
@@ -32,27 +35,45 @@ import pandas as pd
 
 from jobs import results
 from jobs.cli import run
+from rpp.experiments.mujoco_sac import EQUIVARIANT_CRITIC_MODELS, FREE_PATH_MODELS
 
 from .figures import save_figure
 from .frames import markdown, spread
 
-MODELS = ["mlp", "rpp_policy", "rpp_policy_critic"]
-LABELS = {"mlp": "MLP", "rpp_policy": "RPP policy", "rpp_policy_critic": "RPP policy + critic"}
-COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab:orange"}
-# runs with the original's optimiser or initialisation, or a full-scale actor head: (parameter, its default,
-# tag, label); such a run's model is e.g. "rpp_policy+dense", labelled "RPP policy (dense Adam)", never
-# pooled with the default
+MODELS = ["mlp", "rpp_policy", "rpp_policy_critic", "emlp_policy", "emlp_policy_critic"]
+LABELS = {"mlp": "MLP", "rpp_policy": "RPP policy", "rpp_policy_critic": "RPP policy + critic",
+          "emlp_policy": "EMLP policy", "emlp_policy_critic": "EMLP policy + critic"}
+COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab:orange", "emlp_policy": "tab:green",
+          "emlp_policy_critic": "gold"}
+# runs with the original's optimiser or initialisation, a full-scale actor head or a free-path decay other
+# than the paper's: (parameter, its default, tag, label); a tag or label with "{}" takes the run's value
+# (formatted with :g). Such a run's model is e.g. "rpp_policy+dense" or "rpp_policy+basic_wd100", labelled
+# "RPP policy (dense Adam)" or "RPP policy (free-path decay 100)", never pooled with the default
 VARIANTS = [("equiv_adam", "coefficients", "dense", "dense Adam"), ("rpp_init", "ours", "orig_init", "original init"),
-            ("small_init", True, "full_head", "full-scale head")]
-RPP_ONLY = {"equiv_adam", "rpp_init"}
-_VARIANT_COLORS = ["tab:green", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+            ("small_init", True, "full_head", "full-scale head"),
+            ("actor_basic_wd", 1e-6, "basic_wd{}", "free-path decay {}")]
+# the models that read each option (the others are never tagged with it)
+READ_BY = {"equiv_adam": {*FREE_PATH_MODELS, "emlp_policy", "emlp_policy_critic"},
+           "rpp_init": set(FREE_PATH_MODELS), "actor_basic_wd": set(FREE_PATH_MODELS)}
+_VARIANT_COLORS = ["tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
 
 
 def label(model: str) -> str:
     """The display name of a model key: ``rpp_policy+dense+orig_init`` -> ``RPP policy (dense Adam, original init)``."""
     base, *tags = model.split("+")
-    names = {tag: text for _, _, tag, text in VARIANTS}
-    return LABELS.get(base, base) + (f" ({', '.join(names.get(t, t) for t in tags)})" if tags else "")
+    return LABELS.get(base, base) + (f" ({', '.join(_variant_text(t) for t in tags)})" if tags else "")
+
+
+def _variant_text(tag: str) -> str:
+    for _, _, pattern, text in VARIANTS:
+        if "{}" not in pattern:
+            if tag == pattern:
+                return text
+            continue
+        pre, post = pattern.split("{}")
+        if tag.startswith(pre) and tag.endswith(post) and len(tag) > len(pre) + len(post):
+            return text.format(tag[len(pre):len(tag) - len(post)])
+    return tag
 
 
 def color(model: str, models: list[str]) -> str:
@@ -97,10 +118,14 @@ def label_inputs(df: pd.DataFrame) -> pd.DataFrame:
     tags = pd.Series("", index=df.index, dtype=object)
     if "model" in df:
         for name, default, tag, _ in VARIANTS:
-            on = column(name, default) != default
-            if name in RPP_ONLY:  # options the MLP networks do not read
-                on &= df.model != "mlp"
-            tags[on] = tags[on] + "+" + tag
+            values = column(name, default)
+            on = values != default
+            if name in READ_BY:
+                on &= df.model.isin(READ_BY[name])
+            if "{}" in tag:
+                tags[on] = tags[on] + "+" + values[on].map(lambda v, t=tag: t.format(f"{v:g}"))
+            else:
+                tags[on] = tags[on] + "+" + tag
     if not (short.any() or full.any() or (tags != "").any()):
         return df
     df = df.copy()
@@ -117,10 +142,13 @@ def table4(jobs: pd.DataFrame) -> pd.DataFrame:
     for (env, model), d in jobs.groupby(["env", "model"], sort=False):
         c = d.iloc[0]
         betas = c.adam_betas if c.adam_betas != "auto" else ("(0.5, 0.999)" if model != "mlp" else "(0.9, 0.999)")
+        base = model.split("+")[0]
+        free = base == "mlp" or base in FREE_PATH_MODELS  # the EMLP networks have no free-path decay
         rows.append({"env": env, "model": label(model), "_key": model, "variant": c.variant, "tau": f"{c.tau:g}",
                      "lr": f"{c.lr:g}", "batch": int(c.batch_size), "Adam betas": betas,
-                     "actor wd (equiv, basic)": f"{c.actor_equiv_wd:g}, {c.actor_basic_wd:g}",
-                     "critic wd (equiv, basic)": f"{c.critic_equiv_wd:g}, {c.critic_basic_wd:g}",
+                     "actor wd (equiv, basic)": f"{c.actor_equiv_wd:g}, " + (f"{c.actor_basic_wd:g}" if free else "-"),
+                     "critic wd (equiv, basic)": f"{c.critic_equiv_wd:g}, " + (
+                         f"{c.critic_basic_wd:g}" if free or base not in EQUIVARIANT_CRITIC_MODELS else "-"),
                      "steps": int(c.total_steps), "seeds": int(d.seed.nunique())})
     return _order(pd.DataFrame(rows))
 
@@ -160,23 +188,28 @@ def compute_cost(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
     return _order(pd.DataFrame(rows))
 
 
-def equivariance_table(jobs: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
-    """env x model over finished jobs that logged it: the policy's equivariance error (``eval_equiv_err``,
-    mean ± std over seeds) at each evaluation, the actor's final free-path share and the final return."""
+EQUIV_KEYS = {"actor": "eval_equiv_err", "critic": "eval_critic_equiv_err"}  # per evaluation, by network
+
+
+def equivariance_table(jobs: pd.DataFrame, metrics: pd.DataFrame, part: str = "actor") -> pd.DataFrame:
+    """env x model over finished jobs that logged it: the policy's equivariance error (``eval_equiv_err``;
+    ``part="critic"``: the critics' invariance error, ``eval_critic_equiv_err``), mean ± std over seeds at
+    each evaluation, that network's final free-path share and the final return."""
     done = jobs[jobs.status == "done"]
     m = metrics[metrics.job_id.isin(done.job_id)]
-    err = m[m.key == "eval_equiv_err"]
+    err = m[m.key == EQUIV_KEYS[part]]
     done = done[done.job_id.isin(err.job_id)]
     steps = sorted(err.step.unique())
+    what = "equiv. error" if part == "actor" else "Q invariance error"
     rows = []
     for (env, model), d in done.groupby(["env", "model"], sort=False):
         e = err[err.job_id.isin(d.job_id)]
         row = {"env": env, "model": label(model), "_key": model}
         for st in steps:
-            row[f"equiv. error at {(st + 1) / 1000:g}k steps"] = spread(e[e.step == st].value, 3)
-        free = m[(m.key == "actor_free_fraction") & m.job_id.isin(d.job_id)]
+            row[f"{what} at {(st + 1) / 1000:g}k steps"] = spread(e[e.step == st].value, 3)
+        free = m[(m.key == f"{part}_free_fraction") & m.job_id.isin(d.job_id)]
         last = free[free.step == free.groupby("job_id").step.transform("max")].value
-        row["actor free share, last"] = spread(last, 3) if len(last) else "-"
+        row[f"{part} free share, last"] = spread(last, 3) if len(last) else "-"
         row["final return"] = spread(d["summary.final_return"], 4)
         row["seeds"] = int(d.seed.nunique())
         rows.append(row)
@@ -309,14 +342,15 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
     (out / "rl_final_returns.csv").write_text(final_returns_numeric(jobs).to_csv(index=False))
     written.append(out / "rl_final_returns.csv")
     metrics = label_inputs(results.metrics(db, list(jobs.grid.unique()),
-                                           keys=["eval_return", "eval_equiv_err", "steps_per_s", *FREE_KEYS]))
+                                           keys=["eval_return", *EQUIV_KEYS.values(), "steps_per_s", *FREE_KEYS]))
     metrics = metrics[metrics.job_id.isin(done.job_id)]  # curves of finished runs only: no partial seeds
     (out / "rl_compute.md").write_text(markdown(compute_cost(done, metrics)))
     written.append(out / "rl_compute.md")
-    equiv = equivariance_table(done, metrics)
-    if not equiv.empty:
-        (out / "rl_equivariance.md").write_text(markdown(equiv))
-        written.append(out / "rl_equivariance.md")
+    for part, name in (("actor", "rl_equivariance"), ("critic", "rl_critic_equivariance")):
+        equiv = equivariance_table(done, metrics, part)
+        if not equiv.empty:
+            (out / f"{name}.md").write_text(markdown(equiv))
+            written.append(out / f"{name}.md")
     figures = {
         "rl_figure6": (eval_curves(metrics, True), MODELS, "SAC on MuJoCo: RPP policy and critic (Figure 6)",
                        "best average return so far"),
@@ -325,9 +359,12 @@ def regenerate(out: Path, db: str | None = None, grids: list[str] | None = None)
         "rl_equivariance": (eval_curves(metrics, False, "eval_equiv_err"), MODELS,
                             "SAC on MuJoCo: how equivariant the policies are, on the evaluation states",
                             "rel. equivariance error of the mean action"),
+        "rl_critic_equivariance": (eval_curves(metrics, False, "eval_critic_equiv_err"), MODELS,
+                                   "SAC: the critics' invariance", "rel. invariance error of Q"),
     }
     for name, (curves, models, title, ylabel) in figures.items():
-        if curves.empty and name == "rl_equivariance":  # runs queued before the metric existed have none
+        # runs queued before a metric existed have none of it
+        if curves.empty and name in ("rl_equivariance", "rl_critic_equivariance"):
             continue
         written += save_figure(plot_returns(curves, models, title, ylabel), out / name)
     written += save_figure(plot_free_fraction(free_fraction_curves(metrics)), out / "rl_free_fraction")
@@ -362,10 +399,14 @@ def readme_compute(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return compute_cost(jobs[jobs.experiment == "mujoco_sac"], metrics)
 
 
-def readme_equivariance(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+def readme_equivariance(frames: dict[str, pd.DataFrame], part: str = "actor") -> pd.DataFrame:
     jobs = label_inputs(pd.concat(v for k, v in frames.items() if not k.endswith(".metrics")))
     metrics = label_inputs(pd.concat(v for k, v in frames.items() if k.endswith(".metrics")))
-    return equivariance_table(jobs[jobs.experiment == "mujoco_sac"], metrics)
+    return equivariance_table(jobs[jobs.experiment == "mujoco_sac"], metrics, part)
+
+
+def readme_critic_equivariance(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    return readme_equivariance(frames, "critic")
 
 
 def _register() -> None:
@@ -374,6 +415,9 @@ def _register() -> None:
     register("mujoco_sac_equivariance", ("mujoco_sac_equivariance",), readme_equivariance,
              "SAC: how equivariant the MLP and RPP policies become (eval_equiv_err)",
              metric_keys=("eval_equiv_err", "actor_free_fraction"))
+    register("mujoco_sac_critic_equivariance", ("mujoco_sac_equivariance",), readme_critic_equivariance,
+             "SAC: how invariant the MLP and RPP critics become (eval_critic_equiv_err)",
+             metric_keys=("eval_critic_equiv_err", "critic_free_fraction"))
 
     register("mujoco_sac_cpu", ("mujoco_sac_cpu",), readme_final_returns,
              "SAC at CPU scale (Hopper-v5 first, then more envs): final and best evaluation return")

@@ -43,6 +43,9 @@ def test_smoke_grid_runs_every_model(sac_db):
     err = m[m.key == "eval_equiv_err"]
     assert sorted(err.groupby("model").size().items()) == [("mlp", 4), ("rpp_policy", 2), ("rpp_policy_critic", 2)]
     assert ((err.value >= 0) & (err.value < 1)).all()  # rel_err is at most 1
+    critic_err = m[m.key == "eval_critic_equiv_err"]
+    assert sorted(critic_err.groupby("model").size().items()) == sorted(err.groupby("model").size().items())
+    assert ((critic_err.value > 0) & (critic_err.value < 1)).all()  # neither the MLPs nor the RPP critics exact
     assert (jobs["summary.steps"] == 1500).all()
 
 
@@ -155,13 +158,14 @@ def test_runs_with_other_inputs_or_layers_are_never_pooled():
 
 
 def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
-    """equiv_adam: dense and rpp_init: original give RPP runs their own model key and label (ordered after
-    the model they vary, the MLP never tagged), so they are never pooled with the default runs; jobs
-    queued before the options existed (no key) are the defaults."""
+    """equiv_adam: dense, rpp_init: original and a free-path decay other than 1e-6 give RPP runs their own
+    model key and label (ordered after the model they vary, the MLP never tagged for options it does not
+    read; the decay's value in the key), so they are never pooled with the default runs; jobs queued before
+    the options existed (no key) are the defaults."""
     import numpy as np
     import pandas as pd
 
-    from analysis.rl import color, final_returns, label_inputs, model_order
+    from analysis.rl import color, final_returns, label, label_inputs, model_order
 
     jobs = pd.DataFrame({
         "env": ["Hopper-v5"] * 6, "seed": [0, 0, 1, 0, 0, 0], "status": ["done"] * 6,
@@ -185,6 +189,17 @@ def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
     assert label_inputs(jobs).model.tolist()[2] == "rpp_policy+dense+full_head"
     assert label_inputs(jobs).model.tolist()[4] == "mlp+full_head"  # the MLP's head is started smaller too
     assert final_returns(label_inputs(jobs)).model.tolist()[2] == "RPP policy (dense Adam, full-scale head)"
+    jobs["actor_basic_wd"] = [1e-6, 100.0, 1e-6, np.nan, 100.0, 0.5]
+    tagged = label_inputs(jobs).model.tolist()
+    assert tagged[1] == "rpp_policy+basic_wd100" and tagged[5] == "rpp_policy+basic_wd0.5"
+    assert tagged[4] == "mlp+full_head"  # an MLP actor has no free path: its decay is not read
+    assert tagged[3] == "rpp_policy+dense+orig_init"  # not recorded: the default
+    assert label("rpp_policy+basic_wd100") == "RPP policy (free-path decay 100)"
+    assert label("rpp_policy+dense+basic_wd0.5") == "RPP policy (dense Adam, free-path decay 0.5)"
+    emlp = pd.DataFrame({"env": ["Walker2d-v5"] * 2, "model": ["emlp_policy"] * 2, "actor_basic_wd": [100.0, 1e-6],
+                         "equiv_adam": ["dense", "coefficients"]})
+    assert label_inputs(emlp).model.tolist() == ["emlp_policy+dense", "emlp_policy"]  # it has no free path
+    assert label("emlp_policy") == "EMLP policy"
 
 
 def test_free_fraction_curves_average_each_part_over_seeds():
@@ -204,3 +219,53 @@ def test_free_fraction_curves_average_each_part_over_seeds():
     assert abs(c.loc[("rpp_policy_critic", "actor"), "mean"] - 0.3) < 1e-12
     assert c.loc[("rpp_policy_critic", "actor"), "n"] == 2 and c.loc[("rpp_policy_critic", "critic"), "std"] == 0
     assert c.loc[("rpp_policy", "actor"), "mean"] == 0.5 and c.loc[("rpp_policy", "actor"), "n"] == 1
+
+
+def test_table4_shows_no_free_path_decay_for_the_emlp_networks():
+    """Table 4's decay columns: '-' for the free path an EMLP actor (emlp_policy, emlp_policy_critic) or
+    EMLP critics (emlp_policy_critic) do not have; the MLP, RPP and MLP critics show the configured values."""
+    import pandas as pd
+
+    from analysis.rl import label, model_order, table4
+
+    models = ["mlp", "rpp_policy", "rpp_policy_critic", "emlp_policy", "emlp_policy_critic"]
+    jobs = pd.DataFrame({"env": ["Walker2d-v5"] * 5, "model": models, "seed": 0, "variant": "verified", "tau": 0.005,
+                         "lr": 3e-4, "batch_size": 256, "adam_betas": "auto", "actor_equiv_wd": 1e-6,
+                         "actor_basic_wd": 1e-6, "critic_equiv_wd": 0.0, "critic_basic_wd": 0.5,
+                         "total_steps": 100})
+    t = table4(jobs).set_index("model")
+    assert t["actor wd (equiv, basic)"].to_dict() == {
+        "MLP": "1e-06, 1e-06", "RPP policy": "1e-06, 1e-06", "RPP policy + critic": "1e-06, 1e-06",
+        "EMLP policy": "1e-06, -", "EMLP policy + critic": "1e-06, -"}
+    assert t["critic wd (equiv, basic)"].to_dict() == {
+        "MLP": "0, 0.5", "RPP policy": "0, 0.5", "RPP policy + critic": "0, 0.5", "EMLP policy": "0, 0.5",
+        "EMLP policy + critic": "0, -"}
+    assert t.loc["EMLP policy + critic", "Adam betas"] == "(0.5, 0.999)"
+    assert label("emlp_policy_critic+dense") == "EMLP policy + critic (dense Adam)"
+    assert model_order(reversed(models)) == models
+
+
+def test_equivariance_table_reads_the_actor_or_the_critic_error():
+    """equivariance_table: per env and model, the policy's (eval_equiv_err) or the critics' error
+    (eval_critic_equiv_err) at each evaluation over seeds, with that network's last free share; jobs that
+    did not log the part's metric are left out."""
+    import pandas as pd
+
+    from analysis.rl import equivariance_table
+
+    jobs = pd.DataFrame({"env": ["Walker2d-v5"] * 3, "model": ["rpp_policy_critic", "rpp_policy_critic", "mlp"],
+                         "job_id": [1, 2, 3], "seed": [0, 1, 0], "status": ["done"] * 3,
+                         "summary.final_return": [10.0, 20.0, 5.0]})
+    rows = [(1, 9999, "eval_equiv_err", 0.5), (2, 9999, "eval_equiv_err", 0.7), (3, 9999, "eval_equiv_err", 0.9),
+            (1, 9999, "eval_critic_equiv_err", 0.1), (2, 9999, "eval_critic_equiv_err", 0.3),
+            (1, 9998, "critic_free_fraction", 0.4), (2, 9998, "critic_free_fraction", 0.6),
+            (1, 9998, "actor_free_fraction", 0.2), (2, 9998, "actor_free_fraction", 0.2)]
+    metrics = pd.DataFrame(rows, columns=["job_id", "step", "key", "value"])
+    actor = equivariance_table(jobs, metrics).set_index("model")
+    critic = equivariance_table(jobs, metrics, "critic").set_index("model")
+    assert list(actor.index) == ["MLP", "RPP policy + critic"] and list(critic.index) == ["RPP policy + critic"]
+    assert actor.loc["RPP policy + critic", "equiv. error at 10k steps"].startswith("0.6 ±")
+    assert actor.loc["RPP policy + critic", "actor free share, last"].startswith("0.2 ± 0 ")
+    assert critic.loc["RPP policy + critic", "Q invariance error at 10k steps"].startswith("0.2 ±")
+    assert critic.loc["RPP policy + critic", "critic free share, last"].startswith("0.5 ±")
+    assert critic.loc["RPP policy + critic", "seeds"] == 2
