@@ -13,6 +13,9 @@ Cases: ``mlp``, ``rpp_policy`` and RPP variants ``rpp_policy+dense`` (``equiv_ad
 ``rpp_policy+orig_init`` (``rpp_init: original``), ``rpp_policy+betas`` (Adam betas (0.9, 0.999)),
 ``rpp_policy+full_head`` (``small_init: false``: the output layer not started 100x smaller).
 
+``--set KEY=VALUE`` (repeatable) overrides a ``mujoco_sac`` parameter in every case, e.g.
+``--set actor_basic_wd=0.01`` for a free-path prior that is not negligible.
+
 ``--zero-check``: after the first update of ``rpp_policy``, the error with only the head's free path
 zeroed and with every other free path zeroed (which free path makes the policy non-equivariant).
 
@@ -20,6 +23,7 @@ Examples:
   python bench/sac_first_updates.py
   python bench/sac_first_updates.py --env Walker2d-v5 --updates 1 2 5 20 200
   python bench/sac_first_updates.py --cases rpp_policy --updates 1 --zero-check
+  python bench/sac_first_updates.py --cases rpp_policy --set actor_basic_wd=0.1 --updates 1 20 200 2000
 """
 from __future__ import annotations
 
@@ -34,11 +38,11 @@ sys.path = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != Pat
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from rpp.experiments import get  # noqa: E402
+from rpp.experiments import get, yamlconf  # noqa: E402
 from rpp.experiments.mujoco_sac import ENVS, build_agent  # noqa: E402
 from rpp.rl import symmetries  # noqa: E402
 from rpp.rl.envs import make  # noqa: E402
-from rpp.nn import RPPGatedNonlinearity, RPPLinear  # noqa: E402
+from rpp.nn import RPPGatedNonlinearity, RPPLinear, zeroed  # noqa: E402
 from rpp.rl.networks import free_fraction, policy_equivariance_error  # noqa: E402
 
 CASES = {"mlp": ("mlp", {}), "rpp_policy": ("rpp_policy", {}),
@@ -79,12 +83,8 @@ def zero_check(actor, sym, states) -> tuple[float, float]:
 
     out = []
     for ps in (free(layers[-1:]), free(layers[:-1] + gates)):
-        saved = [p.clone() for p in ps]
-        for p in ps:
-            p.zero_()
-        out.append(policy_equivariance_error(actor, sym, states))
-        for p, v in zip(ps, saved):
-            p.copy_(v)
+        with zeroed(ps):
+            out.append(policy_equivariance_error(actor, sym, states))
     return out[0], out[1]
 
 
@@ -96,19 +96,32 @@ def main() -> int:
     ap.add_argument("--random-steps", type=int, default=3000)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--zero-check", action="store_true", help="which free path breaks rpp_policy's equivariance")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a mujoco_sac parameter for every case (repeatable), e.g. actor_basic_wd=0.01")
     args = ap.parse_args()
     if min(args.updates) < 1 or args.random_steps < 2000:
         ap.error("--updates must be >= 1 and --random-steps >= 2000")
+    overrides = {}
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            ap.error(f"--set takes KEY=VALUE, not {item!r}")
+        overrides[key] = yamlconf.load(value)
+    try:
+        cfgs = {case: get("mujoco_sac").validate({"env": args.env, "model": CASES[case][0], **CASES[case][1],
+                                                  **overrides})
+                for case in args.cases}
+    except ValueError as e:
+        ap.error(str(e))
     torch.set_num_threads(args.threads)
     sym = symmetries.get(args.env)
     data = random_transitions(args.env, sym, args.random_steps)
     states = data["obs"][:2000].numpy()
     print(f"{args.env}: policy equivariance error (free share) after n updates on {args.random_steps} random "
-          f"transitions, batch 256, seed 0")
+          f"transitions, batch 256, seed 0" + "".join(f", {k}={v}" for k, v in overrides.items()))
     print(f"{'case':<22}" + "".join(f"{f'n={n}':>16}" for n in [0, *args.updates]))
     for case in args.cases:
-        model, extra = CASES[case]
-        cfg = get("mujoco_sac").validate({"env": args.env, "model": model, **extra})
+        model, cfg = CASES[case][0], cfgs[case]
         torch.manual_seed(0)
         agent = build_agent(cfg, sym, data["obs"].shape[1], sym.action_dim, "cpu")
         gen = torch.Generator().manual_seed(0)
