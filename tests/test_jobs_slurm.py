@@ -126,6 +126,12 @@ def _state(env: dict, job: int) -> str:
     return "UNKNOWN"
 
 
+def _controller_log(env: dict) -> str:
+    """The end of slurmctld's log, for a failure message."""
+    log = Path(env["SLURM_CONF"]).parent / "slurmctld.log"
+    return log.read_text()[-2000:] if log.exists() else ""
+
+
 @pytest.mark.postgres
 @pytest.mark.parametrize("db_url", ["postgresql"], indirect=True)
 def test_sbatch_worker_runs_the_grid_and_resumes_across_allocations(slurm, db_url, tmp_path):
@@ -144,13 +150,21 @@ def test_sbatch_worker_runs_the_grid_and_resumes_across_allocations(slurm, db_ur
                   f"--output={out}")
     log = tmp_path / f"slurm-{job}.out"
     deadline = time.monotonic() + 540
+    ended_since = None  # when the allocation was first seen in a terminal state
     while time.monotonic() < deadline:
         rows = h.jobs("slurm")
         if all(r["status"] == "done" for r in rows):
             break
         state = _state(slurm, job)
         if state in ("FAILED", "CANCELLED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY"):
-            pytest.fail(f"allocation {job}: {state}\n{log.read_text() if log.exists() else ''}")
+            # an allocation that requeues itself can read as ended for a moment before it is pending
+            # again (seen under load): only a state that stays terminal is a failure
+            ended_since = ended_since or time.monotonic()
+            if time.monotonic() - ended_since > 30:
+                pytest.fail(f"allocation {job}: {state} for 30 s\n{log.read_text() if log.exists() else ''}\n"
+                            f"{_controller_log(slurm)}")
+        else:
+            ended_since = None
         if state == "PENDING":  # Slurm holds a requeued job ~2 min before it is eligible: skip the wait
             subprocess.run(["scontrol", "update", f"JobId={job}", "StartTime=now"], env=slurm, capture_output=True)
         time.sleep(2)
