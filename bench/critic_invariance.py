@@ -24,8 +24,7 @@ sys.path = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != Pat
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from bench.rpp_policy_anatomy import find_checkpoint, job_config  # noqa: E402
-from rpp.experiments import read_checkpoint  # noqa: E402
+from bench.rpp_policy_anatomy import job_config, load_checkpoint, parse_args  # noqa: E402
 from rpp.experiments.mujoco_sac import build_agent, evaluate  # noqa: E402
 from rpp.nn import frozen_weights  # noqa: E402
 from rpp.rl import symmetries  # noqa: E402
@@ -55,23 +54,13 @@ def measure(cfg: dict, saved: dict, episodes: int) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--db", help="the jobs' database URL (default: $JOBS_DB)")
     ap.add_argument("--jobs", type=int, nargs="+", required=True, help="mujoco_sac job ids")
-    ap.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the worker's --runs-dir")
-    ap.add_argument("--episodes", type=int, default=3, help="deterministic episodes to measure on")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
-    if args.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    torch.set_num_threads(args.threads)
+    args = parse_args(ap, "episodes", "deterministic episodes to measure on", 3)
     print(f"{'job':>6}  {'env':<12} {'model':<20} {'step':>7} {'return':>8} {'states':>7} {'policy err':>11} "
           f"{'Q err':>8} {'Q err, centred':>15} {'critic free':>12}")
     for job in args.jobs:
         cfg = job_config(args.db, job, models=None, tool=TOOL)
-        ck = find_checkpoint(args.runs_dir, job, tool=TOOL)
-        saved = read_checkpoint(ck)
-        if saved is None:
-            sys.exit(f"{TOOL}: error: no readable checkpoint in {ck}")
+        _, saved = load_checkpoint(args.runs_dir, job, tool=TOOL)
         r = measure(cfg, saved, args.episodes)
         print(f"{job:>6}  {cfg['env']:<12} {cfg['model']:<20} {saved['loop']['step']:>7} {r['return']:>8.1f} "
               f"{r['states']:>7} {r['policy']:>11.4f} {r['critic']:>8.4f} {r['centred']:>15.4f} {r['free']:>12.3f}")

@@ -67,6 +67,30 @@ def find_checkpoint(runs_dir: Path, job: int, tool: str = "rpp_policy_anatomy") 
     return hits[-1]
 
 
+def load_checkpoint(runs_dir: Path, job: int, checkpoint: Path | None = None,
+                    tool: str = "rpp_policy_anatomy") -> tuple[Path, dict]:
+    """``(folder, saved state)`` of ``job``'s checkpoint: ``checkpoint`` if given, else found under ``runs_dir``."""
+    ck = checkpoint or find_checkpoint(runs_dir, job, tool=tool)
+    saved = read_checkpoint(ck)
+    if saved is None:
+        raise SystemExit(f"{tool}: error: no readable checkpoint in {ck}")
+    return ck, saved
+
+
+def parse_args(ap: argparse.ArgumentParser, count: str, count_help: str, count_default: int) -> argparse.Namespace:
+    """Add the options both checkpoint tools share (``--db --runs-dir --threads`` and a positive count), parse,
+    and set torch's threads."""
+    ap.add_argument("--db", default=None, help="database URL (default: $JOBS_DB, else sqlite:///results.db)")
+    ap.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the worker's --runs-dir")
+    ap.add_argument(f"--{count}", type=int, default=count_default, help=count_help)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    if getattr(args, count) < 1:
+        ap.error(f"--{count} must be >= 1")
+    torch.set_num_threads(args.threads)
+    return args
+
+
 @torch.no_grad()
 def layer_outputs(actor, x: torch.Tensor) -> list[tuple[str, float, float, float, float]]:
     """Per RPP linear layer: (name, |W_eq|, |W_free|, rms of W_eq h, rms of W_free h) on its inputs ``h``
@@ -84,29 +108,25 @@ def layer_outputs(actor, x: torch.Tensor) -> list[tuple[str, float, float, float
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--db", default=None, help="database URL (default: $JOBS_DB, else sqlite:///results.db)")
     ap.add_argument("--job", type=int, required=True, help="the mujoco_sac job id")
-    ap.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the worker's --runs-dir")
     ap.add_argument("--checkpoint", type=Path, default=None, help="a checkpoint directory (instead of --runs-dir)")
-    ap.add_argument("--states", type=int, default=5000, help="the last N replay states to measure on")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
-    if args.states < 1:
-        ap.error("--states must be >= 1")
-    torch.set_num_threads(args.threads)
+    args = parse_args(ap, "states", "the last N replay states to measure on", 5000)
     cfg = job_config(args.db, args.job)
-    ck = args.checkpoint or find_checkpoint(args.runs_dir, args.job)
-    saved = read_checkpoint(ck)
-    if saved is None:
-        sys.exit(f"rpp_policy_anatomy: no checkpoint in {ck}")
+    ck, saved = load_checkpoint(args.runs_dir, args.job, args.checkpoint)
     sym = symmetries.get(cfg["env"], variant=cfg["variant"])
-    obs = load_transitions(ck / saved["buffer_file"])["obs"]
+    buf = ck / saved["buffer_file"]
+    if not buf.exists():  # a finished job deletes its resume buffer; one that published its buffer kept that
+        buf = ck.parent / "replay_buffer.npz"
+    if not buf.exists():
+        sys.exit(f"rpp_policy_anatomy: error: job {args.job} finished without publishing its replay buffer, "
+                 "and its checkpoint's is gone: measure a running job, or run it with publish_buffer: true")
+    obs = load_transitions(buf)["obs"]
     agent = build_agent(cfg, sym, obs.shape[1], sym.action_dim, "cpu")
     agent.load_training_state(saved["agent"])
     actor = agent.actor
     states = obs[-args.states:].astype(np.float64)
     print(f"job {args.job}: {cfg['env']} {cfg['model']}, actor_basic_wd {cfg['actor_basic_wd']:g}, checkpoint at "
-          f"{len(obs)} steps, {len(states)} replay states")
+          f"{saved['loop']['step']} steps, the last {len(states)} states of {buf.name}")
 
     layers = [m for m in actor.modules() if isinstance(m, RPPLinear)]
     gates = [m for m in actor.modules() if isinstance(m, RPPGatedNonlinearity)]
