@@ -322,7 +322,6 @@ def policy_equivariance_error(actor: nn.Module, sym: Any, obs) -> float:
     return float(np.mean(errs))
 
 
-
 @torch.no_grad()
 def critic_invariance_error(critic: nn.Module, sym: Any, obs, actions, centered: bool = False) -> float:
     """How far the twin critics' Q is from invariant at the raw observations ``obs`` (N, obs_dim) and
