@@ -26,9 +26,9 @@
 # weight and bias of the actor, against the paper's 1e-6 = 5e5; analysis.rl lists it as its own model):
 #   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[rpp_policy]' config.env=Walker2d-v5 config.actor_basic_wd=100.0 'seeds=[0,1]'
 # and the exactly equivariant policy (emlp_policy: the RPP actor without its free path; not in the paper):
-#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[emlp_policy]' config.env=Walker2d-v5 'seeds=[0,1]'
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[emlp_policy]' config.env=Walker2d-v5 'seeds=[0,1,2]'
 # and the RPP policy + critic without free paths (emlp_policy_critic: an EMLP actor and invariant EMLP critics):
-#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[emlp_policy_critic]' config.env=Walker2d-v5 'seeds=[0]'
+#   python -m jobs.submit grids/paper/mujoco_sac_cpu.yaml 'grid.model=[emlp_policy_critic]' config.env=Walker2d-v5 'seeds=[0,1,2,3]'
 name: mujoco_sac_cpu
 experiment: mujoco_sac
 seeds: 4
