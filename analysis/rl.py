@@ -51,10 +51,12 @@ COLORS = {"mlp": "tab:gray", "rpp_policy": "tab:blue", "rpp_policy_critic": "tab
 # "RPP policy (dense Adam)" or "RPP policy (free-path decay 100)", never pooled with the default
 VARIANTS = [("equiv_adam", "coefficients", "dense", "dense Adam"), ("rpp_init", "ours", "orig_init", "original init"),
             ("small_init", True, "full_head", "full-scale head"),
-            ("actor_basic_wd", 1e-6, "basic_wd{}", "free-path decay {}")]
+            ("actor_basic_wd", 1e-6, "basic_wd{}", "free-path decay {}"),
+            ("critic_basic_wd", 0.0, "critic_wd{}", "critic free-path decay {}")]
 # the models that read each option (the others are never tagged with it)
 READ_BY = {"equiv_adam": {*FREE_PATH_MODELS, "emlp_policy", "emlp_policy_critic"},
-           "rpp_init": set(FREE_PATH_MODELS), "actor_basic_wd": set(FREE_PATH_MODELS)}
+           "rpp_init": set(FREE_PATH_MODELS), "actor_basic_wd": set(FREE_PATH_MODELS),
+           "critic_basic_wd": set(FREE_PATH_MODELS) & set(EQUIVARIANT_CRITIC_MODELS)}  # an RPP critic's free path
 _VARIANT_COLORS = ["tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
 
 

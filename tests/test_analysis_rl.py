@@ -199,6 +199,13 @@ def test_rpp_runs_with_the_original_s_adam_or_init_are_their_own_models():
     emlp = pd.DataFrame({"env": ["Walker2d-v5"] * 2, "model": ["emlp_policy"] * 2, "actor_basic_wd": [100.0, 1e-6],
                          "equiv_adam": ["dense", "coefficients"]})
     assert label_inputs(emlp).model.tolist() == ["emlp_policy+dense", "emlp_policy"]  # it has no free path
+    critics = pd.DataFrame({"env": ["Walker2d-v5"] * 5, "critic_basic_wd": [100.0, 0.0, 100.0, 100.0, np.nan],
+                            "model": ["rpp_policy_critic", "rpp_policy_critic", "rpp_policy", "emlp_policy_critic",
+                                      "rpp_policy_critic"]})
+    # only an RPP critic has a free path to decay (MLP critics', if set, are not a variant of the RPP model)
+    assert label_inputs(critics).model.tolist() == ["rpp_policy_critic+critic_wd100", "rpp_policy_critic",
+                                                    "rpp_policy", "emlp_policy_critic", "rpp_policy_critic"]
+    assert label("rpp_policy_critic+critic_wd100") == "RPP policy + critic (critic free-path decay 100)"
     assert label("emlp_policy") == "EMLP policy"
 
 
