@@ -116,8 +116,8 @@ def markdown(df: pd.DataFrame) -> str:
 
 def sweep_grid(frame: pd.DataFrame, rows: str, cols: str, corner: str) -> pd.DataFrame:
     """A two-parameter sweep as a Markdown-ready grid: ``rows`` x ``cols`` values, each cell the mean ±
-    std over seeds (the lowest mean in bold), and the seeds per row. ``frame``: the two columns and
-    ``mean``, ``std``, ``n`` (one row per cell)."""
+    std over seeds (the lowest mean in bold), and the seeds per row ("1-2" where its cells differ). ``frame``:
+    the two columns and ``mean``, ``std``, ``n`` (one row per cell)."""
     if frame.empty:
         return frame
     best = frame["mean"].idxmin()
@@ -126,6 +126,11 @@ def sweep_grid(frame: pd.DataFrame, rows: str, cols: str, corner: str) -> pd.Dat
         v = f"{r['mean']:.3g} ± {r['std']:.2g}" if r.n > 1 else f"{r['mean']:.3g}"
         cells[(r[rows], r[cols])] = f"**{v}**" if i == best else v
     cs = sorted(frame[cols].unique())
+
+    def seeds(rv) -> str:
+        n = frame[frame[rows] == rv].n
+        return f"{int(n.min())}-{int(n.max())}" if n.min() != n.max() else str(int(n.max()))
+
     return pd.DataFrame([{corner: f"{rv:g}", **{f"{cv:g}": cells.get((rv, cv), "-") for cv in cs},
-                          "seeds": str(int(frame[frame[rows] == rv].n.max()))} for rv in sorted(frame[rows].unique())])
+                          "seeds": seeds(rv)} for rv in sorted(frame[rows].unique())])
 

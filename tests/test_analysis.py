@@ -193,3 +193,16 @@ def test_summary_csv_is_numeric(small_db):
     assert {"final_y_mean", "final_y_std", "n"} <= set(df.columns)
     assert df.final_y_mean.dtype.kind == "f" and df.n.dtype.kind == "i"
     assert sorted(df.n) == [2, 3]
+
+
+def test_sweep_grid_marks_the_best_cell_and_a_row_of_mixed_seed_counts():
+    """A prior sweep's grid: mean ± std where a cell has several seeds, the lowest mean in bold, '-' for a
+    cell not run, and the seeds per row as a range where the row's cells differ."""
+    from analysis.frames import sweep_grid
+
+    frame = pd.DataFrame({"a": [1.0, 1.0, 10.0, 10.0], "b": [0.1, 1.0, 0.1, 1.0], "mean": [0.5, 0.2, 0.3, 0.4],
+                          "std": [0.1, float("nan"), 0.05, 0.02], "n": [2, 1, 2, 2]})
+    g = sweep_grid(frame.drop(index=3), "a", "b", "a / b").set_index("a / b")
+    assert g.loc["1", "0.1"] == "0.5 ± 0.1" and g.loc["1", "1"] == "**0.2**" and g.loc["10", "1"] == "-"
+    assert g.seeds.to_dict() == {"1": "1-2", "10": "2"}
+    assert sweep_grid(frame, "a", "b", "a / b").seeds.tolist() == ["1-2", "2"]
